@@ -1,0 +1,1 @@
+"""Simulated IMUs with Earth rotation, tlog writer and an autopilot emulator for tests."""
