@@ -1,0 +1,80 @@
+"""The fix record: what one stationary segment tells about where the vehicle is.
+
+Its JSON form is the contract of DESIGN.md (degrees, metres, seconds on the IMU clock); the same
+object goes to stdout in replay, to the autopilot in the live service and onto Zenoh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class Fix:
+    """One fix. Angles in degrees, lengths in metres, times in seconds of the IMU message clock."""
+
+    lat_deg: float
+    lon_deg: float | None
+    alt_m: float | None
+    heading_deg: float
+    roll_deg: float
+    pitch_deg: float
+    sigma_lat_deg: float
+    sigma_lon_deg: float | None
+    sigma_heading_deg: float
+    sigma_north_m: float
+    sigma_east_m: float | None
+    t_start_s: float
+    t_end_s: float
+    samples: int
+    imu_message: str
+    method: str
+    valid: bool
+    reason: str
+    # Beyond the contract: extra detail a user or a test may want (kept stable once added).
+    sigma_roll_deg: float = math.nan
+    sigma_pitch_deg: float = math.nan
+    corr_north_east: float | None = None
+    ellipse_major_m: float | None = None
+    ellipse_minor_m: float | None = None
+    ellipse_azimuth_deg: float | None = None
+    landmark: str | None = None
+    sensor_verdict: str = ""
+    restored: bool = False
+
+    @property
+    def sigma_horizontal_m(self) -> float:
+        """1-sigma horizontal error (semi-major axis of the 1-sigma ellipse), inf without longitude."""
+        if self.ellipse_major_m is not None and math.isfinite(self.ellipse_major_m):
+            return self.ellipse_major_m
+        if self.sigma_east_m is None:
+            return math.inf
+        return max(self.sigma_north_m, self.sigma_east_m)
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"type": "fix"}
+        for f in dataclasses.fields(self):
+            d[f.name] = _json_number(getattr(self, f.name))
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), allow_nan=False, separators=(",", ":"))
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Fix:
+        names = {f.name for f in dataclasses.fields(cls)}
+        kwargs = {k: v for k, v in d.items() if k in names}
+        for f in dataclasses.fields(cls):
+            if f.name in kwargs and kwargs[f.name] is None and f.type in ("float",):
+                kwargs[f.name] = math.nan
+        return cls(**kwargs)
+
+
+def _json_number(v: Any) -> Any:
+    """JSON has no NaN or infinity: they become null, which readers treat as 'unknown'."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

@@ -1,0 +1,1 @@
+"""The live service: MAVLink link, injection into the autopilot, Zenoh publishing."""
