@@ -1,5 +1,17 @@
-"""Pure navigation math: numpy in, numbers out (radians, SI). Imports neither pymavlink nor zenoh."""
+"""Pure navigation math: numpy in, numbers out (radians, SI). Imports neither pymavlink nor zenoh.
 
+The names DESIGN.md promises: latitude, gyrocompass, rhumb_longitude (paper eq. 7),
+rhumb_longitude_approx (eq. 8), longitude_error (eq. 11), geodesic_longitude (line of sight).
+"""
+
+from companion.nav.alignment import (
+    LATITUDE_METHODS,
+    Attitude,
+    body_to_ned_dcm,
+    gyrocompass,
+    latitude,
+    level_attitude,
+)
 from companion.nav.constants import (
     EARTH_RATE_RAD_S,
     WGS84_A_M,
@@ -9,16 +21,64 @@ from companion.nav.constants import (
     normal_gravity_m_s2,
     specific_force_ned_m_s2,
 )
+from companion.nav.longitude import (
+    LONGITUDE_METHODS,
+    IllConditionedError,
+    LongitudeSolution,
+    geodesic_longitude,
+    isometric_latitude,
+    longitude_error,
+    rhumb_longitude,
+    rhumb_longitude_approx,
+    rhumb_longitude_ellipsoid,
+    rhumb_longitude_mean,
+    solve_longitude,
+)
 from companion.nav.rotation import dcm_body_to_ned, euler_from_dcm
+from companion.nav.solution import (
+    STATE,
+    Ellipse,
+    FixSolution,
+    Landmark,
+    attitude_jacobian,
+    horizontal_metres,
+    radii_of_curvature_m,
+    solve_fix,
+)
 
 __all__ = [
     "EARTH_RATE_RAD_S",
+    "LATITUDE_METHODS",
+    "LONGITUDE_METHODS",
+    "STATE",
     "WGS84_A_M",
     "WGS84_E2",
     "WGS84_F",
+    "Attitude",
+    "Ellipse",
+    "FixSolution",
+    "IllConditionedError",
+    "Landmark",
+    "LongitudeSolution",
+    "attitude_jacobian",
+    "body_to_ned_dcm",
     "dcm_body_to_ned",
     "earth_rate_ned_rad_s",
     "euler_from_dcm",
+    "geodesic_longitude",
+    "gyrocompass",
+    "horizontal_metres",
+    "isometric_latitude",
+    "latitude",
+    "level_attitude",
+    "longitude_error",
     "normal_gravity_m_s2",
+    "radii_of_curvature_m",
+    "rhumb_longitude",
+    "rhumb_longitude_approx",
+    "rhumb_longitude_ellipsoid",
+    "rhumb_longitude_mean",
+    "solve_fix",
+    "solve_longitude",
     "specific_force_ned_m_s2",
 ]

@@ -27,5 +27,8 @@ def euler_from_dcm(c_bn: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch, yaw (rad) of a body-to-NED DCM; yaw in [0, 2 pi)."""
     roll = float(np.arctan2(c_bn[2, 1], c_bn[2, 2]))
     pitch = float(-np.arcsin(np.clip(c_bn[2, 0], -1.0, 1.0)))
-    yaw = float(np.arctan2(c_bn[1, 0], c_bn[0, 0]) % (2.0 * np.pi))
-    return roll, pitch, yaw
+    yaw = float(np.arctan2(c_bn[1, 0], c_bn[0, 0]))
+    if yaw < 0.0:
+        yaw += 2.0 * np.pi
+    # -1e-17 + 2 pi rounds to 2 pi: keep the promise of [0, 2 pi).
+    return roll, pitch, 0.0 if yaw >= 2.0 * np.pi else yaw

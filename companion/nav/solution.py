@@ -1,0 +1,179 @@
+"""A complete fix from the two mean vectors and a sighted landmark, with its first-order covariance.
+
+State y = (lat, lon, heading, roll, pitch) in rad; the covariance is J C J^T (first-order
+propagation, e.g. Groves, Principles of GNSS, Inertial and Multisensor Navigation, 2nd ed.,
+App. B) through the same functions that compute the fix, so the latitude-heading correlation
+(both come from one gyro vector) is kept and reaches the longitude.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from companion.nav._check import covariance, finite, latitude_rad, vector3
+from companion.nav.alignment import gyrocompass, latitude
+from companion.nav.constants import WGS84_A_M, WGS84_E2
+from companion.nav.longitude import IllConditionedError, solve_longitude
+
+STATE = ("lat", "lon", "heading", "roll", "pitch")
+
+
+class Landmark(NamedTuple):
+    """A landmark of known position and the direction in which it was sighted from the vehicle.
+
+    ``bearing_rad`` is measured clockwise from the vehicle's heading (the body x axis projected on
+    the horizontal plane), so its true azimuth is heading + bearing.
+    """
+
+    name: str
+    lat_rad: float
+    lon_rad: float
+    bearing_rad: float
+    sigma_bearing_rad: float
+
+
+class Ellipse(NamedTuple):
+    """1-sigma horizontal error ellipse: semi-axes (m) and the major axis' azimuth (rad, [0, pi))."""
+
+    major_m: float
+    minor_m: float
+    azimuth_rad: float
+
+
+class FixSolution(NamedTuple):
+    lat_rad: float
+    lon_rad: float  # nan without a usable landmark
+    heading_rad: float
+    roll_rad: float
+    pitch_rad: float
+    cov: np.ndarray  # 5x5 over STATE, rad^2; lon row/column nan without a landmark
+    sigma_north_m: float
+    sigma_east_m: float  # nan without a landmark
+    corr_north_east: float  # nan without a landmark
+    ellipse: Ellipse | None
+    landmark: str | None
+    azimuth_rad: float  # true azimuth of the chosen landmark, nan without one
+    problems: tuple[str, ...]  # why a landmark could not give a longitude, in words
+
+    def sigma(self, name: str) -> float:
+        i = STATE.index(name)
+        return math.sqrt(self.cov[i, i]) if math.isfinite(self.cov[i, i]) else math.nan
+
+
+def radii_of_curvature_m(lat_rad: float) -> tuple[float, float]:
+    """Meridian M and prime-vertical N radii of curvature of WGS84 (Groves eq. 2.105-2.106)."""
+    s2 = math.sin(lat_rad) ** 2
+    w = 1.0 - WGS84_E2 * s2
+    return WGS84_A_M * (1.0 - WGS84_E2) / w**1.5, WGS84_A_M / math.sqrt(w)
+
+
+def _wrap_pi(x):
+    return (x + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _attitude_state(x: np.ndarray, lat_method: str) -> np.ndarray:
+    w, f = x[:3], x[3:]
+    att = gyrocompass(w, f)
+    return np.array([latitude(w, f, lat_method), att.heading_rad, att.roll_rad, att.pitch_rad])
+
+
+def attitude_jacobian(omega_b_rad_s, f_b_m_s2, lat_method: str = "atan2") -> np.ndarray:
+    """d(lat, heading, roll, pitch)/d(omega_b, f_b): 4x6, central differences (relative step 1e-6).
+
+    The functions are smooth away from the poles; the step keeps truncation (~1e-12) and
+    round-off (~1e-10) far below any covariance that matters.
+    """
+    x0 = np.concatenate([vector3("omega_b_rad_s", omega_b_rad_s), vector3("f_b_m_s2", f_b_m_s2)])
+    steps = np.concatenate(
+        [np.full(3, 1e-6 * np.linalg.norm(x0[:3])), np.full(3, 1e-6 * np.linalg.norm(x0[3:]))]
+    )
+    jac = np.empty((4, 6))
+    for j in range(6):
+        dx = np.zeros(6)
+        dx[j] = steps[j]
+        diff = _attitude_state(x0 + dx, lat_method) - _attitude_state(x0 - dx, lat_method)
+        diff[1] = _wrap_pi(diff[1])  # heading wraps at 2 pi
+        jac[:, j] = diff / (2.0 * steps[j])
+    return jac
+
+
+def horizontal_metres(lat_rad: float, cov_lat_lon: np.ndarray) -> tuple[float, float, float, Ellipse]:
+    """North/east 1-sigma (m), their correlation and the 1-sigma ellipse from cov of (lat, lon)."""
+    m, n = radii_of_curvature_m(lat_rad)
+    scale = np.diag([m, n * math.cos(lat_rad)])
+    c = scale @ cov_lat_lon @ scale
+    sn, se = math.sqrt(c[0, 0]), math.sqrt(c[1, 1])
+    corr = c[0, 1] / (sn * se) if sn > 0 and se > 0 else 0.0
+    vals, vecs = np.linalg.eigh(c)
+    major = vecs[:, 1]
+    az = math.atan2(major[1], major[0]) % math.pi
+    return sn, se, corr, Ellipse(math.sqrt(max(vals[1], 0.0)), math.sqrt(max(vals[0], 0.0)), az)
+
+
+def solve_fix(
+    omega_b_rad_s,
+    f_b_m_s2,
+    cov_omega_rad2_s2,
+    cov_f_m2_s4,
+    landmarks: Sequence[Landmark] = (),
+    *,
+    lat_method: str = "atan2",
+    lon_method: str = "geodesic",
+) -> FixSolution:
+    """Latitude, attitude and (with landmarks) longitude, with the full first-order covariance.
+
+    ``cov_omega_rad2_s2``/``cov_f_m2_s4``: 3x3 covariances of the mean vectors' errors (noise and
+    residual bias together; they are taken as uncorrelated with each other). With several
+    landmarks the one giving the smallest horizontal 1-sigma is used; landmarks whose geometry is
+    ill-conditioned are skipped and their reason is returned in ``problems``.
+    """
+    w = vector3("omega_b_rad_s", omega_b_rad_s)
+    f = vector3("f_b_m_s2", f_b_m_s2)
+    c_x = np.zeros((7, 7))
+    c_x[:3, :3] = covariance("cov_omega_rad2_s2", cov_omega_rad2_s2, 3)
+    c_x[3:6, 3:6] = covariance("cov_f_m2_s4", cov_f_m2_s4, 3)
+
+    lat, heading, roll, pitch = _attitude_state(np.concatenate([w, f]), lat_method)
+    j_att = attitude_jacobian(w, f, lat_method)
+
+    def assemble(lon: float, dlon_dlat: float, dlon_daz: float, sigma_b: float):
+        jac = np.zeros((5, 7))
+        jac[0, :6] = j_att[0]
+        jac[2:, :6] = j_att[1:]
+        # lon depends on lat and on azimuth = heading + bearing (chain rule)
+        jac[1, :6] = dlon_dlat * j_att[0] + dlon_daz * j_att[1]
+        jac[1, 6] = dlon_daz
+        c_x[6, 6] = sigma_b**2
+        return jac @ c_x @ jac.T
+
+    best = None
+    problems: list[str] = []
+    for lm in landmarks:
+        lat0 = latitude_rad(f"landmark {lm.name!r} lat", lm.lat_rad)
+        lon0 = finite(f"landmark {lm.name!r} lon", lm.lon_rad)
+        bearing = finite(f"landmark {lm.name!r} bearing", lm.bearing_rad)
+        sigma_b = finite(f"landmark {lm.name!r} sigma_bearing", lm.sigma_bearing_rad)
+        azimuth = float(_wrap_pi(heading + bearing))
+        try:
+            sol = solve_longitude(lat0, lon0, lat, azimuth, lon_method)
+        except IllConditionedError as exc:
+            problems.append(f"landmark {lm.name!r}: {exc}")
+            continue
+        cov = assemble(sol.lon_rad, sol.dlon_dlat, sol.dlon_dazimuth, sigma_b)
+        sn, se, corr, ell = horizontal_metres(lat, cov[:2, :2])
+        if best is None or ell.major_m < best[1].ellipse.major_m:
+            best = (lm, FixSolution(lat, sol.lon_rad, heading, roll, pitch, cov, sn, se, corr, ell,
+                                    lm.name, azimuth, ()))
+    if best is not None:
+        return best[1]._replace(problems=tuple(problems))
+
+    cov = assemble(0.0, 0.0, 0.0, 0.0)
+    cov[1, :] = math.nan
+    cov[:, 1] = math.nan
+    m, _ = radii_of_curvature_m(lat)
+    return FixSolution(lat, math.nan, heading, roll, pitch, cov, m * math.sqrt(cov[0, 0]),
+                       math.nan, math.nan, None, None, math.nan, tuple(problems))

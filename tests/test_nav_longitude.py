@@ -1,0 +1,117 @@
+"""Longitude from a sighted landmark, judged by geographiclib's Direct problem (independent truth)."""
+
+import math
+
+import pytest
+from geographiclib.geodesic import Geodesic
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from companion.nav import (
+    IllConditionedError,
+    geodesic_longitude,
+    radii_of_curvature_m,
+    rhumb_longitude,
+    rhumb_longitude_ellipsoid,
+    solve_longitude,
+)
+
+GEOD = Geodesic.WGS84
+r = math.radians
+
+
+def landmark_from(lat_deg, lon_deg, azimuth_deg, distance_m):
+    g = GEOD.Direct(lat_deg, lon_deg, azimuth_deg, distance_m)
+    return g["lat2"], g["lon2"]
+
+
+def east_metres(lat_deg, dlon_rad):
+    _, n = radii_of_curvature_m(r(lat_deg))
+    return n * math.cos(r(lat_deg)) * dlon_rad
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    lat=st.floats(-80, 80),
+    lon=st.floats(-179, 179),
+    azimuth=st.floats(-180, 180),
+    distance=st.floats(200, 600_000),
+)
+def test_geodesic_solver_recovers_a_direct_position_to_a_millimetre(lat, lon, azimuth, distance):
+    assume(abs(math.cos(r(azimuth))) > 0.05)  # away from the ill-conditioned +-90 deg
+    lat0, lon0 = landmark_from(lat, lon, azimuth, distance)
+    assume(abs(lat0 - lat) > 1e-6)
+    got = geodesic_longitude(r(lat0), r(lon0), r(lat), r(azimuth))
+    dlon = (got - r(lon) + math.pi) % (2 * math.pi) - math.pi
+    assert abs(east_metres(lat, dlon)) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("distance_m", "low_m", "high_m"),
+    [(10e3, 5.0, 30.0), (100e3, 700.0, 2_000.0), (500e3, 20e3, 60e3)],
+)
+def test_rhumb_error_for_a_sighted_azimuth_as_in_navigation_md(distance_m, low_m, high_m):
+    # NAVIGATION.md: at 45 deg and A = 60 deg, ~14 m at 10 km, ~1.4 km at 100 km, ~36 km at 500 km.
+    lat0, lon0 = landmark_from(45.0, 30.0, 60.0, distance_m)
+    for rhumb in (rhumb_longitude, rhumb_longitude_ellipsoid):
+        err_m = abs(east_metres(45.0, rhumb(r(lat0), r(lon0), r(45.0), r(60.0)) - r(30.0)))
+        assert low_m < err_m < high_m, (rhumb.__name__, err_m)
+    # The ellipsoidal rhumb isolates the rhumb-vs-geodesic part: the quoted figures to 10 %.
+    err_m = abs(east_metres(45.0, rhumb_longitude_ellipsoid(r(lat0), r(lon0), r(45.0), r(60.0)) - r(30.0)))
+    quoted = {10e3: 14.0, 100e3: 1400.0, 500e3: 36e3}[distance_m]
+    assert err_m == pytest.approx(quoted, rel=0.1)
+
+
+def test_sensitivities_match_finite_differences_of_the_solver():
+    lat0, lon0 = landmark_from(48.0, 30.0, -58.0, 50e3)
+    sol = solve_longitude(r(lat0), r(lon0), r(48.0), r(-58.0))
+    h = 1e-6
+    up = geodesic_longitude(r(lat0), r(lon0), r(48.0) + h, r(-58.0))
+    down = geodesic_longitude(r(lat0), r(lon0), r(48.0) - h, r(-58.0))
+    assert sol.dlon_dlat == pytest.approx((up - down) / (2 * h), rel=1e-5)
+    up = geodesic_longitude(r(lat0), r(lon0), r(48.0), r(-58.0) + h)
+    down = geodesic_longitude(r(lat0), r(lon0), r(48.0), r(-58.0) - h)
+    assert sol.dlon_dazimuth == pytest.approx((up - down) / (2 * h), rel=1e-5)
+    # Position slides along the bearing line: R dphi / |cos A| (NAVIGATION.md); exact as the
+    # landmark gets close (the line's azimuth turns with the meridians' convergence).
+    lat0, lon0 = landmark_from(48.0, 30.0, -58.0, 2e3)
+    sol = solve_longitude(r(lat0), r(lon0), r(48.0), r(-58.0))
+    m, n = radii_of_curvature_m(r(48.0))
+    east_per_north = n * math.cos(r(48.0)) * sol.dlon_dlat / m
+    assert abs(east_per_north) == pytest.approx(abs(math.tan(r(-58.0))), rel=0.01)
+
+
+@pytest.mark.parametrize("method", ["geodesic", "rhumb_ellipsoid", "rhumb", "rhumb_approx", "rhumb_mean"])
+def test_ill_conditioned_geometry_is_an_error_not_a_number(method):
+    with pytest.raises(IllConditionedError, match="ill-conditioned"):
+        solve_longitude(r(50), r(30), r(48), r(89.8), method)
+    with pytest.raises(IllConditionedError, match="ill-conditioned"):
+        solve_longitude(r(50), r(30), r(48), r(-90.0), method)
+    with pytest.raises(IllConditionedError, match="pole"):
+        solve_longitude(r(89.9), r(30), r(89.8), r(10), method)
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((r(91), r(30), r(48), r(10)), r"lat0 must be a finite latitude in \[-1.5708"),
+        ((r(50), r(30), -r(95), r(10)), "lat must be a finite latitude"),
+        ((r(50), math.nan, r(48), r(10)), "lon0 must be a finite number"),
+        ((r(50), r(30), r(48), math.inf), "azimuth must be a finite azimuth"),
+    ],
+)
+def test_out_of_domain_input_names_the_argument(args, match):
+    with pytest.raises(ValueError, match=match):
+        geodesic_longitude(*args)
+    with pytest.raises(ValueError, match=match):
+        rhumb_longitude(*args)
+
+
+def test_same_latitude_as_the_landmark_is_undetermined():
+    with pytest.raises(IllConditionedError, match="undetermined"):
+        geodesic_longitude(r(48), r(30), r(48), r(10))
+
+
+def test_unknown_method():
+    with pytest.raises(ValueError, match="method must be one of"):
+        solve_longitude(r(50), r(30), r(48), r(10), "loxodrome")
