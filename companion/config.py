@@ -1,0 +1,249 @@
+"""Strict TOML configuration: frozen typed sections; unknown keys, wrong types, bad values are errors.
+
+Every error is a ConfigError whose message names the key (``inject.max_sigma_m``) and what it
+accepts. Defaults live here and are documented, one for one, in configs/default.toml.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+IMU_MESSAGES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
+INJECT_MODES = ("origin", "home", "gps_input", "external_position")
+
+
+class ConfigError(ValueError):
+    """A configuration problem, in one line that names the key."""
+
+
+def _spec(default: Any = dataclasses.MISSING, *, lo=None, hi=None, choices=None, doc: str = ""):
+    meta = {"lo": lo, "hi": hi, "choices": choices, "doc": doc}
+    return dataclasses.field(default=default, metadata=meta)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImuConfig:
+    message: str = _spec("auto", choices=IMU_MESSAGES, doc="IMU stream to use; auto = best present")
+    gyro_bias_deg_h: float | None = _spec(
+        None, lo=0.0, hi=1e6, doc="1-sigma residual gyro bias; unset = consumer MEMS"
+    )
+    accel_bias_mg: float | None = _spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias")
+    system_id: int | None = _spec(None, lo=1, hi=255, doc="only this autopilot's IMU; unset = first seen")
+    add_back_gyro_offsets: bool = _spec(True, doc="add INS_GYROFFS_* back when INS_GYR_CAL=1")
+
+
+@dataclasses.dataclass(frozen=True)
+class LandmarkConfig:
+    name: str = _spec()
+    lat_deg: float = _spec(lo=-90.0, hi=90.0)
+    lon_deg: float = _spec(lo=-180.0, hi=360.0)
+    bearing_deg: float = _spec(lo=-360.0, hi=360.0, doc="clockwise from the vehicle's heading")
+    sigma_bearing_deg: float = _spec(lo=0.0, hi=180.0)
+    alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleConfig:
+    alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0, doc="site altitude AMSL (m) for the fix")
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimateConfig:
+    lat_method: str = _spec("atan2", choices=("atan2", "arcsin"))
+    lon_method: str = _spec(
+        "geodesic", choices=("geodesic", "rhumb_ellipsoid", "rhumb", "rhumb_approx", "rhumb_mean")
+    )
+    min_rest_s: float = _spec(30.0, lo=1.0, hi=86400.0, doc="stationary time before a first fix")
+    update_interval_s: float = _spec(5.0, lo=0.1, hi=3600.0, doc="refined fix every so often at rest")
+
+
+@dataclasses.dataclass(frozen=True)
+class MavlinkConfig:
+    url: str = _spec("udpin:127.0.0.1:14550", doc="pymavlink connection string")
+    source_system: int = _spec(1, lo=1, hi=255)
+    source_component: int = _spec(191, lo=1, hi=255, doc="MAV_COMP_ID_ONBOARD_COMPUTER")
+    target_system: int | None = _spec(None, lo=1, hi=255, doc="autopilot to listen to; unset = first")
+    target_component: int | None = _spec(None, lo=1, hi=255)
+    signing_key_hex: str | None = _spec(None, doc="64 hex digits: MAVLink 2 signing key")
+    link_timeout_s: float = _spec(3.0, lo=0.5, hi=600.0)
+    imu_rate_hz: float = _spec(50.0, lo=1.0, hi=2000.0, doc="rate asked with SET_MESSAGE_INTERVAL")
+
+
+@dataclasses.dataclass(frozen=True)
+class InjectConfig:
+    mode: str = _spec("origin+home", doc="origin, home, gps_input, external_position joined by +, or none")
+    max_sigma_m: float = _spec(5000.0, lo=0.0, hi=1e7, doc="never inject a fix less certain than this")
+    gps_input_rate_hz: float = _spec(5.0, lo=1.0, hi=50.0)
+    accuracy_scale: float = _spec(1.0, lo=1.0, hi=1e3, doc="report accuracy x this (never below 1)")
+
+    @property
+    def modes(self) -> frozenset[str]:
+        return frozenset() if self.mode == "none" else frozenset(self.mode.split("+"))
+
+
+@dataclasses.dataclass(frozen=True)
+class ZenohConfig:
+    enabled: bool = _spec(True)
+    key_prefix: str = _spec("companion/vehicle1")
+    mode: str = _spec("peer", choices=("peer", "client", "router"))
+    connect: tuple[str, ...] = _spec(())
+    listen: tuple[str, ...] = _spec(())
+    multicast_scouting: bool = _spec(False, doc="off by default: explicit endpoints only")
+
+
+@dataclasses.dataclass(frozen=True)
+class ServiceConfig:
+    state_file: str | None = _spec(None, doc="last valid fix, written atomically; unset = none")
+    status_interval_s: float = _spec(1.0, lo=0.1, hi=60.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorConfig:
+    """Stationarity detector knobs; names and meaning follow companion.pipeline.PipelineSettings."""
+
+    window_s: float = _spec(0.5, lo=0.01, hi=60.0)
+    edge_trim_s: float = _spec(1.0, lo=0.0, hi=60.0)
+    min_rate_hz: float = _spec(10.0, lo=0.1, hi=10000.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    imu: ImuConfig = dataclasses.field(default_factory=ImuConfig)
+    landmark: tuple[LandmarkConfig, ...] = ()
+    vehicle: VehicleConfig = dataclasses.field(default_factory=VehicleConfig)
+    estimate: EstimateConfig = dataclasses.field(default_factory=EstimateConfig)
+    detector: DetectorConfig = dataclasses.field(default_factory=DetectorConfig)
+    mavlink: MavlinkConfig = dataclasses.field(default_factory=MavlinkConfig)
+    inject: InjectConfig = dataclasses.field(default_factory=InjectConfig)
+    zenoh: ZenohConfig = dataclasses.field(default_factory=ZenohConfig)
+    service: ServiceConfig = dataclasses.field(default_factory=ServiceConfig)
+
+
+_SECTIONS = {f.name: f for f in dataclasses.fields(Config)}
+
+
+def _type_name(t) -> str:
+    return {float: "a number", int: "an integer", str: "a string", bool: "true or false"}.get(t, str(t))
+
+
+def _coerce(value: Any, hint, key: str) -> Any:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        return _coerce(value, args[0], key)
+    if origin is tuple:
+        item = typing.get_args(hint)[0]
+        if not isinstance(value, list):
+            raise ConfigError(f"{key}: expected a list of {_type_name(item)} values, got {value!r}")
+        return tuple(_coerce(v, item, f"{key}[{i}]") for i, v in enumerate(value))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {hint}")  # pragma: no cover - schema bug
+
+
+def _build(cls, table: Any, path: str):
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: expected a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in fields:
+            raise ConfigError(f"{path}.{key}: unknown key (known: {', '.join(sorted(fields))})")
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{path}.{name}"
+        if name not in table:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key}: required")
+            continue
+        value = _coerce(table[name], hints[name], key)
+        lo, hi, choices = f.metadata.get("lo"), f.metadata.get("hi"), f.metadata.get("choices")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise ConfigError(f"{key}: {value!r} is outside [{lo}, {hi}]")
+        if choices is not None and value not in choices:
+            raise ConfigError(f"{key}: {value!r} is not one of {', '.join(choices)}")
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _check_semantics(cfg: Config) -> None:
+    bad = cfg.inject.modes - set(INJECT_MODES)
+    if bad or (cfg.inject.mode != "none" and not cfg.inject.modes):
+        raise ConfigError(
+            f"inject.mode: {cfg.inject.mode!r} must be 'none' or any of "
+            f"{', '.join(INJECT_MODES)} joined by '+'"
+        )
+    key = cfg.mavlink.signing_key_hex
+    if key is not None:
+        try:
+            ok = len(bytes.fromhex(key)) == 32
+        except ValueError:
+            ok = False
+        if not ok:
+            raise ConfigError("mavlink.signing_key_hex: expected 64 hex digits (a 32-byte key)")
+    names = [lm.name for lm in cfg.landmark]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"landmark.name: names must be unique, got {names}")
+    prefix = cfg.zenoh.key_prefix
+    if not prefix or prefix.startswith("/") or prefix.endswith("/") or any(c in prefix for c in "*$?#"):
+        raise ConfigError(f"zenoh.key_prefix: {prefix!r} must be a plain key: no wildcards, no edge '/'")
+
+
+def parse_config(data: dict[str, Any]) -> Config:
+    """A Config from a parsed TOML document (a dict), strictly checked."""
+    kwargs: dict[str, Any] = {}
+    for section, value in data.items():
+        if section not in _SECTIONS:
+            raise ConfigError(f"{section}: unknown section (known: {', '.join(_SECTIONS)})")
+        if section == "landmark":
+            if not isinstance(value, list):
+                raise ConfigError("landmark: expected [[landmark]] tables")
+            kwargs[section] = tuple(_build(LandmarkConfig, t, f"landmark[{i}]") for i, t in enumerate(value))
+        else:
+            kwargs[section] = _build(typing.get_type_hints(Config)[section], value, section)
+    cfg = Config(**kwargs)
+    _check_semantics(cfg)
+    return cfg
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read and check a TOML file; None gives the built-in defaults."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return parse_config(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None

@@ -1,0 +1,87 @@
+"""Strict TOML configuration: every shipped file loads, every mistake names its key."""
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from companion.config import Config, ConfigError, LandmarkConfig, load_config, parse_config
+
+CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+def test_every_shipped_config_loads(path):
+    load_config(path)
+
+
+def _commented_keys(text: str) -> dict[str, set[str]]:
+    """Keys written in configs/default.toml, commented out or not, per section."""
+    out: dict[str, set[str]] = {}
+    section = ""
+    for line in text.splitlines():
+        s = line.lstrip("# ").split("#", 1)[0].strip()
+        if s.startswith("[") and s.endswith("]"):
+            section = s.strip("[]")
+            out.setdefault(section, set())
+        elif "=" in s and section and not s.startswith(("e.g", "Copy")):
+            out[section].add(s.split("=", 1)[0].strip())
+    return out
+
+
+def test_default_toml_documents_every_key_with_the_real_default():
+    text = (Path(__file__).parent.parent / "configs" / "default.toml").read_text()
+    documented = _commented_keys(text)
+    sections = {f.name: type(getattr(Config(), f.name)) for f in dataclasses.fields(Config)}
+    sections["landmark"] = LandmarkConfig
+    for name, cls in sections.items():
+        assert {x.name for x in dataclasses.fields(cls)} == documented[name], name
+    # The uncommented values are exactly the built-in defaults.
+    assert parse_config(tomllib.loads(text)) == Config()
+
+
+@pytest.mark.parametrize(
+    ("doc", "message"),
+    [
+        ({"imu": {"gyro_bias": 1.0}}, "imu.gyro_bias: unknown key"),
+        ({"imu": {"gyro_bias_deg_h": "0.003"}}, "imu.gyro_bias_deg_h: expected a number"),
+        ({"imu": {"gyro_bias_deg_h": -1.0}}, r"imu.gyro_bias_deg_h: -1.0 is outside \[0.0"),
+        ({"imu": {"message": "RAW"}}, "imu.message: 'RAW' is not one of auto, HIGHRES_IMU"),
+        ({"inject": {"max_sigma_m": True}}, "inject.max_sigma_m: expected a number"),
+        ({"inject": {"mode": "origin+gps"}}, "inject.mode: 'origin\\+gps' must be 'none' or any of"),
+        ({"mavlink": {"source_system": 1.5}}, "mavlink.source_system: expected an integer"),
+        ({"mavlink": {"signing_key_hex": "abc"}}, "mavlink.signing_key_hex: expected 64 hex digits"),
+        ({"zenoh": {"connect": "tcp/127.0.0.1:7447"}}, "zenoh.connect: expected a list"),
+        ({"zenoh": {"key_prefix": "a/*"}}, "zenoh.key_prefix: 'a/\\*' must be a plain key"),
+        ({"zenoh": {"mode": "server"}}, "zenoh.mode: 'server' is not one of peer"),
+        ({"landmark": [{"name": "m", "lat_deg": 50.0}]}, r"landmark\[0\].lon_deg: required"),
+        ({"landmark": [{"name": "m", "lat_deg": 95.0, "lon_deg": 1.0, "bearing_deg": 0.0,
+                        "sigma_bearing_deg": 0.1}]}, r"landmark\[0\].lat_deg: 95.0 is outside"),
+        ({"landmark": {"name": "m"}}, "landmark: expected \\[\\[landmark\\]\\] tables"),
+        ({"gnss": {}}, "gnss: unknown section"),
+        ({"imu": 3}, "imu: expected a table"),
+    ],
+)
+def test_mistakes_name_the_key(doc, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_config(doc)
+
+
+def test_file_errors_are_one_line(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[imu\nmessage = 1")
+    with pytest.raises(ConfigError, match="not valid TOML") as exc:
+        load_config(bad)
+    assert "\n" not in str(exc.value)
+    bad.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ConfigError, match="cannot read config"):
+        load_config(bad)
+
+
+def test_inject_modes_parse():
+    cfg = parse_config({"inject": {"mode": "origin+home+gps_input"}})
+    assert cfg.inject.modes == {"origin", "home", "gps_input"}
+    assert parse_config({"inject": {"mode": "none"}}).inject.modes == frozenset()
