@@ -1,0 +1,101 @@
+"""The `companion` command: replay a tlog, run the live service, or listen to its Zenoh output.
+
+Each subcommand is a thin wrapper; errors come out as one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from companion import __version__
+from companion.config import ConfigError, load_config
+
+EXIT_UNREADABLE = 1
+EXIT_USAGE = 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="companion",
+        description="Inertial start position: latitude and true heading from an IMU at rest "
+        "(gyrocompassing),"
+        " longitude from a sighted landmark, told to the autopilot over MAVLink and published on Zenoh.",
+    )
+    p.add_argument("--version", action="version", version=f"companion {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("replay", help="replay a telemetry log (tlog) and print its fixes")
+    r.add_argument("log", help="the .tlog file")
+    r.add_argument("--config", help="TOML configuration (default: built-in defaults)")
+    r.add_argument("--json", action="store_true", help="JSON lines: one fix per segment, then a summary")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+    run = sub.add_parser("run", help="run the live service on a MAVLink link until SIGINT/SIGTERM")
+    run.add_argument("--config", required=True, help="TOML configuration")
+    run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
+    lst = sub.add_parser("listen", help="print the fixes and status a service publishes on Zenoh")
+    lst.add_argument("--config", help="TOML configuration ([zenoh] section)")
+    lst.add_argument("--count", type=int, default=0, help="stop after this many samples (0 = never)")
+    lst.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0 = never)")
+    return p
+
+
+def _replay(args) -> int:
+    from companion.replay import format_table, replay_log
+    from companion.wire.reader import TlogError
+
+    cfg = load_config(args.config)
+    try:
+        result = replay_log(args.log, cfg, progress=None if args.no_progress else sys.stderr)
+    except TlogError as exc:
+        print(f"companion: {args.log}: {exc}", file=sys.stderr)
+        return EXIT_UNREADABLE
+    if args.json:
+        for fix in result.fixes:
+            print(fix.to_json())
+        print(json.dumps(result.summary, allow_nan=False, default=str))
+    else:
+        print(format_table(result))
+    return 0
+
+
+def _run(args) -> int:
+    from companion.service.run import run_service
+
+    return run_service(load_config(args.config), log_level=args.log_level)
+
+
+def _listen(args) -> int:
+    from companion.service.bus import listen
+
+    cfg = load_config(args.config)
+    return listen(cfg.zenoh, count=args.count, timeout_s=args.timeout)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    handler = {"replay": _replay, "run": _run, "listen": _listen}[args.command]
+    try:
+        return handler(args)
+    except ConfigError as exc:
+        print(f"companion: config: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # `companion replay ... | head`
+        return 0
+    except Exception as exc:  # the last line of defence: one line, nothing half-printed
+        if args.debug:
+            raise
+        print(f"companion: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", file=sys.stderr)
+        return EXIT_UNREADABLE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
