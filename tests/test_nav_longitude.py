@@ -41,9 +41,22 @@ def test_geodesic_solver_recovers_a_direct_position_to_a_millimetre(lat, lon, az
     assume(abs(math.cos(r(azimuth))) > 0.05)  # away from the ill-conditioned +-90 deg
     lat0, lon0 = landmark_from(lat, lon, azimuth, distance)
     assume(abs(lat0 - lat) > 1e-6)
-    got = geodesic_longitude(r(lat0), r(lon0), r(lat), r(azimuth))
-    dlon = (got - r(lon) + math.pi) % (2 * math.pi) - math.pi
-    assert abs(east_metres(lat, dlon)) < 1e-3
+    try:
+        sol = solve_longitude(r(lat0), r(lon0), r(lat), r(azimuth))
+    except IllConditionedError:
+        # Only where the geodesic grazes the parallel (toward +-90 deg, far from the landmark) or
+        # where meridians converge so fast that a second point sees the same azimuth (polar, far).
+        grazing = abs(math.cos(r(azimuth))) < 0.5 and distance > 50e3
+        polar = abs(lat) > 70 and distance > 300e3
+        assert grazing or polar
+        return
+    dlon = (sol.lon_rad - r(lon) + math.pi) % (2 * math.pi) - math.pi
+    # 1 mm, plus what double-precision azimuths (~4e-15 rad, geographiclib's own round-off)
+    # allow where the line runs nearly along the parallel (lat -37, A 93 deg, 443 km: 1.7 mm).
+    round_off_m = abs(east_metres(lat, sol.dlon_dazimuth * 4e-15))
+    assert abs(east_metres(lat, dlon)) < 1e-3 + round_off_m
+    if abs(math.cos(r(azimuth))) > 0.2:
+        assert abs(east_metres(lat, dlon)) < 1e-3
 
 
 @pytest.mark.parametrize(

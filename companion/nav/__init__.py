@@ -19,6 +19,7 @@ from companion.nav.constants import (
     WGS84_F,
     earth_rate_ned_rad_s,
     normal_gravity_m_s2,
+    radii_of_curvature_m,
     specific_force_ned_m_s2,
 )
 from companion.nav.longitude import (
@@ -42,7 +43,6 @@ from companion.nav.solution import (
     Landmark,
     attitude_jacobian,
     horizontal_metres,
-    radii_of_curvature_m,
     solve_fix,
 )
 

@@ -51,3 +51,10 @@ def earth_rate_ned_rad_s(lat_rad: float) -> np.ndarray:
 def specific_force_ned_m_s2(lat_rad: float, height_m: float = 0.0) -> np.ndarray:
     """Specific force measured at rest, NED, m/s^2: it points up, (0, 0, -g)."""
     return np.array([0.0, 0.0, -float(normal_gravity_m_s2(lat_rad, height_m))])
+
+
+def radii_of_curvature_m(lat_rad: float) -> tuple[float, float]:
+    """Meridian M and prime-vertical N radii of curvature of WGS84 (Groves eq. 2.105-2.106)."""
+    s2 = math.sin(lat_rad) ** 2
+    w = 1.0 - WGS84_E2 * s2
+    return WGS84_A_M * (1.0 - WGS84_E2) / w**1.5, WGS84_A_M / math.sqrt(w)

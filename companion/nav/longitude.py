@@ -11,10 +11,11 @@ import math
 from collections.abc import Callable
 from typing import NamedTuple
 
+import numpy as np
 from geographiclib.geodesic import Geodesic
 
 from companion.nav._check import finite, latitude_rad
-from companion.nav.constants import WGS84_E
+from companion.nav.constants import WGS84_E, radii_of_curvature_m
 
 LONGITUDE_METHODS = ("geodesic", "rhumb_ellipsoid", "rhumb", "rhumb_approx", "rhumb_mean")
 
@@ -23,9 +24,11 @@ LONGITUDE_METHODS = ("geodesic", "rhumb_ellipsoid", "rhumb", "rhumb_approx", "rh
 MIN_ABS_COS_AZIMUTH = math.sin(math.radians(0.5))
 # Beyond this latitude the meridians converge too fast for a bearing-line intersection.
 MAX_ABS_LAT_RAD = math.radians(89.5)
+# The same 0.5 deg cut-off as an amplification: 1/sin(0.5 deg) ~ 115; beyond 1,000 no fix.
+MAX_SLIDE = 1000.0
+SCAN_MIN_M = 300e3
 
 _GEOD = Geodesic.WGS84
-_AZIMUTH_TOL_RAD = 1e-13
 
 
 class IllConditionedError(ValueError):
@@ -113,7 +116,10 @@ def longitude_error(lat0: float, lat: float, azimuth: float, d_azimuth: float, d
 def _azimuth_to_landmark(lat: float, lon: float, lat0: float, lon0: float) -> float:
     """Geodesic azimuth (rad) at the vehicle (lat, lon) of the line to the landmark."""
     g = _GEOD.Inverse(
-        math.degrees(lat), math.degrees(lon), math.degrees(lat0), math.degrees(lon0),
+        math.degrees(lat),
+        math.degrees(lon),
+        math.degrees(lat0),
+        math.degrees(lon0),
         Geodesic.AZIMUTH,
     )
     return math.radians(g["azi1"])
@@ -147,18 +153,19 @@ def _geodesic_solve(lat0: float, lon0: float, lat: float, azimuth: float) -> Lon
 
     lon = rhumb_longitude_ellipsoid(lat0, lon0, lat, azimuth)
     h = 1e-7
+    # Converge on the longitude step, not on the residual: near A = +-90 deg the azimuth barely
+    # moves with longitude, so a 1e-13 rad residual can still be a millimetre off.
     for _ in range(40):
         r = residual(lon)
-        if abs(r) < _AZIMUTH_TOL_RAD:
+        if r == 0.0:
             break
         slope = (residual(lon + h) - residual(lon - h)) / (2 * h)
         if slope == 0.0 or not math.isfinite(slope):
             break
-        step = -r / slope
-        # Never jump more than 0.2 rad (~1,000 km of longitude) in one Newton step.
-        lon += max(-0.2, min(0.2, step))
-    else:
-        r = residual(lon)
+        step = max(-0.2, min(0.2, -r / slope))  # at most ~1,000 km of longitude a step
+        lon += step
+        if abs(step) < 1e-15:
+            break
     if abs(residual(lon)) > 1e-10:
         raise IllConditionedError(
             f"no geodesic from latitude {math.degrees(lat):.4f} deg reaches the landmark with "
@@ -170,7 +177,46 @@ def _geodesic_solve(lat0: float, lon0: float, lat: float, azimuth: float) -> Lon
         _wrap_pi(_azimuth_to_landmark(lat + h, lon, lat0, lon0) - azimuth)
         - _wrap_pi(_azimuth_to_landmark(lat - h, lon, lat0, lon0) - azimuth)
     ) / (2 * h)
-    return LongitudeSolution(_wrap_pi(lon), -g_lat / g_lon, 1.0 / g_lon)
+    dlon_dlat, dlon_daz = -g_lat / g_lon, 1.0 / g_lon
+    # Where the geodesic grazes the parallel (A near +-90 deg far from the landmark) the
+    # intersection degrades faster than the azimuth cut-off alone implies: the point would slide
+    # more than MAX_SLIDE metres east per metre north, or per metre of D dA across the line.
+    m_merid, n_prime = radii_of_curvature_m(lat)
+    n_east = n_prime * math.cos(lat)
+    dist_m = _GEOD.Inverse(
+        math.degrees(lat), math.degrees(lon), math.degrees(lat0), math.degrees(lon0), Geodesic.DISTANCE
+    )["s12"]
+    slide_per_north = abs(n_east * dlon_dlat / m_merid)
+    slide_per_cross = abs(n_east * dlon_daz) / max(dist_m, 1.0)
+    if max(slide_per_north, slide_per_cross) > MAX_SLIDE:
+        raise IllConditionedError(
+            f"the bearing line at azimuth {math.degrees(azimuth):.2f} deg grazes the latitude parallel "
+            f"{dist_m / 1e3:.0f} km from the landmark: the point slides "
+            f"{max(slide_per_north, slide_per_cross):.0f} m per metre of error, longitude is ill-conditioned"
+        )
+    _check_unique(residual, lon, dist_m, n_east, azimuth)
+    return LongitudeSolution(_wrap_pi(lon), dlon_dlat, dlon_daz)
+
+
+def _check_unique(residual: Callable[[float], float], lon: float, dist_m: float, n_east: float,
+                  azimuth: float) -> None:
+    """Raise when a second point of the parallel, as near the landmark, sees it at the same azimuth.
+
+    Near +-90 deg a geodesic through the landmark can cross the parallel twice with the same
+    azimuth: a sighting cannot tell the two apart. Scan 2 x the distance (at least 300 km,
+    beyond any line of sight) either side.
+    """
+    span_rad = (2.0 * max(dist_m, SCAN_MIN_M) + 10e3) / n_east
+    grid = lon + np.linspace(-span_rad, span_rad, 161)
+    g = np.array([residual(x) for x in grid])
+    flips = np.flatnonzero((np.sign(g[:-1]) != np.sign(g[1:])) & (np.abs(g[:-1] - g[1:]) < math.pi))
+    others = [i for i in flips.tolist() if abs(grid[i] - lon) > 1.5 * (2 * span_rad / 160)]
+    if others:
+        apart_km = min(abs(grid[i] - lon) for i in others) * n_east / 1e3
+        raise IllConditionedError(
+            f"two points on this latitude, about {apart_km:.0f} km apart, both see the landmark at azimuth "
+            f"{math.degrees(azimuth):.2f} deg: longitude is ill-conditioned (ambiguous)"
+        )
 
 
 def _numeric_solution(fn: Callable[[float, float, float, float], float]):

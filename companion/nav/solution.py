@@ -16,7 +16,7 @@ import numpy as np
 
 from companion.nav._check import covariance, finite, latitude_rad, vector3
 from companion.nav.alignment import gyrocompass, latitude
-from companion.nav.constants import WGS84_A_M, WGS84_E2
+from companion.nav.constants import radii_of_curvature_m
 from companion.nav.longitude import IllConditionedError, solve_longitude
 
 STATE = ("lat", "lon", "heading", "roll", "pitch")
@@ -62,13 +62,6 @@ class FixSolution(NamedTuple):
     def sigma(self, name: str) -> float:
         i = STATE.index(name)
         return math.sqrt(self.cov[i, i]) if math.isfinite(self.cov[i, i]) else math.nan
-
-
-def radii_of_curvature_m(lat_rad: float) -> tuple[float, float]:
-    """Meridian M and prime-vertical N radii of curvature of WGS84 (Groves eq. 2.105-2.106)."""
-    s2 = math.sin(lat_rad) ** 2
-    w = 1.0 - WGS84_E2 * s2
-    return WGS84_A_M * (1.0 - WGS84_E2) / w**1.5, WGS84_A_M / math.sqrt(w)
 
 
 def _wrap_pi(x):
