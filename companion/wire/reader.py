@@ -1,0 +1,568 @@
+"""Vectorised MAVLink 1/2 parser for tlogs (chunked, bounded memory) and live byte streams.
+
+Every candidate start byte is checked at once (header, length, CRC); only overlapping valid frames
+see a sequential pass, so corruption costs just the damaged frames.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from functools import cache
+from typing import BinaryIO
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from companion.wire.frames import (
+    CRC_LEN,
+    HEADER_LEN_V1,
+    HEADER_LEN_V2,
+    IFLAG_SIGNED,
+    MAGIC_V2,
+    SIGNATURE_LEN,
+    TABLES,
+    TLOG_STAMP_LEN,
+    WireError,
+    crc_at,
+    layout,
+)
+
+# Zero bytes kept after the data in every parse buffer, so fixed-width gathers never run off the
+# end: a payload gather reads at most 255 bytes past a frame's payload start.
+_PAD = 512
+DEFAULT_CHUNK_BYTES = 8 << 20
+
+# Frame columns joined to every decoded message array.
+FRAME_FIELDS = (("_pos", "<i8"), ("_log_usec", "<i8"), ("_sysid", "u1"), ("_compid", "u1"), ("_seq", "u1"))
+
+
+class TlogError(Exception):
+    """A tlog cannot be read at all (missing, unreadable, not a binary file)."""
+
+
+@dataclass
+class Counters:
+    """What a parse saw. crc_failures counts plausible frame headers with a wrong CRC that lie in
+    skipped bytes (not inside an accepted frame); bytes_skipped counts bytes in no accepted frame
+    or its tlog stamp; bytes_total is what was fed."""
+
+    frames: dict[str, int] = field(default_factory=dict)
+    crc_failures: int = 0
+    bytes_skipped: int = 0
+    signed_frames: int = 0
+    bytes_total: int = 0
+
+    @property
+    def total_frames(self) -> int:
+        return sum(self.frames.values())
+
+    def add(self, other: Counters) -> None:
+        for name, n in other.frames.items():
+            self.frames[name] = self.frames.get(name, 0) + n
+        self.crc_failures += other.crc_failures
+        self.bytes_skipped += other.bytes_skipped
+        self.signed_frames += other.signed_frames
+        self.bytes_total += other.bytes_total
+
+
+class Batch:
+    """Accepted frames of one chunk (or one feed), in byte order, as numpy columns.
+
+    pos: int64 byte offset of each frame's magic byte in the whole input; log_time_usec: int64
+    tlog stamp (or the arrival time in stream mode); msg_id, sysid, compid, seq, frame_len
+    (bytes incl. CRC and signature), signed (bool). decode(name) gives one message's fields.
+    """
+
+    def __init__(
+        self,
+        buf: np.ndarray,
+        start: np.ndarray,
+        base: int,
+        log_time_usec: np.ndarray,
+        table_index: np.ndarray,
+        payload_len: np.ndarray,
+        header_len: np.ndarray,
+        frame_len: np.ndarray,
+        signed: np.ndarray,
+        counters: Counters,
+        names: frozenset[str] | None = None,
+    ) -> None:
+        self._buf = buf
+        self._start = start
+        self._tidx = table_index
+        self._plen = payload_len
+        self._hlen = header_len
+        self.pos = start + base
+        self.log_time_usec = log_time_usec
+        self.msg_id = TABLES.msg_id[table_index]
+        self.frame_len = frame_len
+        self.signed = signed
+        v1 = header_len == HEADER_LEN_V1
+        # v1 header: magic len seq sys comp id; v2: magic len incompat compat seq sys comp id*3
+        self.seq = buf[start + np.where(v1, 2, 4)]
+        self.sysid = buf[start + np.where(v1, 3, 5)]
+        self.compid = buf[start + np.where(v1, 4, 6)]
+        self.counters = counters
+        self.names = names
+        self._decoded: dict[str, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return int(self._start.shape[0])
+
+    def decode(self, name: str | int) -> np.ndarray:
+        """Structured array of message `name`'s fields (wire order) plus FRAME_FIELDS columns.
+
+        Truncated MAVLink 2 payloads and v1 frames without extensions are zero-padded, as
+        pymavlink does; char[N] fields are bytes ('S{N}').
+        """
+        lay = layout(name)
+        cached = self._decoded.get(lay.name)
+        if cached is not None:
+            return cached
+        k = TABLES.names.index(lay.name)
+        sel = np.flatnonzero(self._tidx == k)
+        full = lay.full_len
+        out_dtype = decoded_dtype(lay.name)
+        if sel.size:
+            pstart = self._start[sel] + self._hlen[sel]
+            # One gather of the whole output row (payload + room for the frame columns, filled
+            # below); _PAD guarantees the bytes exist past the last payload.
+            rows = sliding_window_view(self._buf, out_dtype.itemsize)[pstart]
+            plen = self._plen[sel]
+            # Bytes past a short payload are CRC/signature/next frame: MAVLink 2 truncation and
+            # v1 frames without extensions mean those fields are zero (as pymavlink pads them).
+            for j in range(int(plen.min()), full):
+                col = rows[:, j]
+                col[plen <= j] = 0
+        else:
+            rows = np.zeros((0, out_dtype.itemsize), dtype=np.uint8)
+        out = rows.view(out_dtype).reshape(-1)
+        out["_pos"] = self.pos[sel]
+        out["_log_usec"] = self.log_time_usec[sel]
+        out["_sysid"] = self.sysid[sel]
+        out["_compid"] = self.compid[sel]
+        out["_seq"] = self.seq[sel]
+        self._decoded[lay.name] = out
+        return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Decoded arrays of the names this batch was asked for (all present names if none)."""
+        wanted = self.names if self.names is not None else self.message_names()
+        return {name: self.decode(name) for name in sorted(wanted)}
+
+    def message_names(self) -> set[str]:
+        return {TABLES.names[i] for i in np.unique(self._tidx).tolist()}
+
+    def raw(self, i: int) -> bytes:
+        """Frame i exactly as it was on the wire (header to CRC/signature)."""
+        a = int(self._start[i])
+        return self._buf[a : a + int(self.frame_len[i])].tobytes()
+
+    def raw_frames(self, name: str | None = None) -> list[bytes]:
+        """All frames (or those of message `name`) as bytes, for resending them unchanged."""
+        if name is None:
+            idx = range(len(self))
+        else:
+            idx = np.flatnonzero(self._tidx == TABLES.names.index(layout(name).name)).tolist()
+        return [self.raw(i) for i in idx]
+
+
+def decoded_dtype(name: str | int) -> np.dtype:
+    """Dtype of Batch.decode(name): the packed wire layout followed by FRAME_FIELDS."""
+    return _decoded_dtype(layout(name).msg_id)
+
+
+@cache
+def _decoded_dtype(msg_id: int) -> np.dtype:
+    lay = layout(msg_id)
+    names = list(lay.dtype.names) + [f for f, _ in FRAME_FIELDS]
+    formats = [lay.dtype.fields[n][0] for n in lay.dtype.names] + [np.dtype(t) for _, t in FRAME_FIELDS]
+    offsets = [lay.dtype.fields[n][1] for n in lay.dtype.names]
+    off = lay.full_len
+    for _, t in FRAME_FIELDS:
+        offsets.append(off)
+        off += np.dtype(t).itemsize
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": off})
+
+
+# --- the core: one buffer -----------------------------------------------------------------------
+
+
+@dataclass
+class _ScanResult:
+    start: np.ndarray  # local start of accepted frames
+    table_index: np.ndarray
+    payload_len: np.ndarray
+    header_len: np.ndarray
+    frame_len: np.ndarray
+    signed: np.ndarray
+    foot_start: np.ndarray  # local footprint (stamp + frame) bounds
+    foot_end: np.ndarray
+    resume: int  # local index of the first undecided candidate (n when none)
+    crc_failures: int
+
+
+def _resolve_overlaps(fs: np.ndarray, fe: np.ndarray, last_end: int) -> np.ndarray:
+    """Greedy in start order, as a stream parser would: a frame is accepted unless it overlaps an
+    already accepted one. Vectorised: a frame overlapping no earlier valid frame is accepted for
+    sure; only runs of frames overlapping earlier ones get a Python pass."""
+    n = fs.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    prev_max = np.maximum.accumulate(np.concatenate(([last_end], fe[:-1])))
+    conflict = fs < prev_max
+    accept = ~conflict
+    if conflict.any():
+        prev_i = -2
+        cur_end = last_end
+        fs_l, fe_l = fs.tolist(), fe.tolist()
+        for i in np.flatnonzero(conflict).tolist():
+            if i != prev_i + 1:
+                # i-1 overlaps nothing before it, so it was accepted and ends after all others.
+                cur_end = fe_l[i - 1] if i > 0 else last_end
+            if fs_l[i] >= cur_end:
+                accept[i] = True
+                cur_end = fe_l[i]
+            prev_i = i
+    return accept
+
+
+# Parser lookup tables over 16-bit message ids (the dialect's largest id is below 65536; MAVLink 2
+# ids with a nonzero third byte are unknown). Unknown ids map to a sentinel index whose length
+# limits no frame can meet, so validity is one gather and two compares per candidate.
+if int(TABLES.msg_id.max()) >= 1 << 16:
+    raise ImportError("message ids >= 65536 need a wider parser lookup table")
+_SENTINEL = len(TABLES.names)
+_INDEX16 = np.full(1 << 16, _SENTINEL, dtype=np.int32)
+_INDEX16[TABLES.msg_id] = np.arange(_SENTINEL, dtype=np.int32)
+_FULL_X = np.r_[TABLES.full_len, -1].astype(np.int16)
+_BASE_X = np.r_[TABLES.base_len, 1000].astype(np.int16)
+_CRC_EXTRA_X = np.r_[TABLES.crc_extra, 0].astype(np.uint8)
+
+
+def _unaligned(buf: np.ndarray, dtype: str) -> np.ndarray:
+    """View of buf with one `dtype` item starting at every byte offset (overlapping, unaligned)."""
+    dt = np.dtype(dtype)
+    return np.ndarray((buf.shape[0] - dt.itemsize + 1,), dtype=dt, buffer=buf, strides=(1,))
+
+
+def _scan(
+    buf: np.ndarray, n: int, start_min: int, min_start: int, last_end: int, final: bool, stamp: int
+) -> _ScanResult:
+    """Find the accepted frames among buf[start_min:n] (buf zero-padded by _PAD after n).
+
+    min_start: lowest allowed local frame start (room for a tlog stamp); last_end: local end of
+    the last accepted footprint before this buffer; final: no more bytes will follow, so frames
+    cut by the end are rejected instead of deferred; stamp: bytes of stamp before each frame.
+    """
+    lo = max(start_min, min_start, 0)
+    # One compare finds 0xFD and 0xFE (and 0xFF, dropped below with the other bad headers).
+    # 0xFD + 3 and 0xFE + 3 wrap to 0 and 1 in uint8: one compare finds both magics.
+    cand = np.flatnonzero((buf[lo:n] + np.uint8(3)) < 2)
+    cand += lo
+    # Header bytes 0..7 as one little-endian uint64 and bytes 8..9 as one uint16 per candidate
+    # (unaligned overlapping views: one gather each instead of a (k, 10) fancy index).
+    w = _unaligned(buf, "<u8")[cand]
+    h89 = _unaligned(buf, "<u2")[cand + 8]
+    v2 = (w & 0xFF) == MAGIC_V2
+    plen = ((w >> 8) & 0xFF).astype(np.int16)
+    # v1 msgid: byte 5; v2: bytes 7..9 (byte 9 must be 0: no known id reaches 65536).
+    mid = np.where(v2, (w >> 56) | ((h89 & 0xFF).astype(np.uint64) << 8), (w >> 40) & 0xFF)
+    tidx = _INDEX16[mid.astype(np.uint16)]
+    # v2: 1..full_len (trailing zeros truncated, first byte kept), only the signing flag known
+    # (pymavlink rejects other incompat flags). v1: base_len (as the C library sends it) up to
+    # full_len (pymavlink's force_mavlink1 packs the extensions too).
+    incompat = (w >> 16) & 0xFF
+    v2_ok = (plen >= 1) & ((incompat & ~np.uint64(IFLAG_SIGNED)) == 0) & ((h89 >> 8) == 0)
+    plausible = (plen <= _FULL_X[tidx]) & np.where(v2, v2_ok, plen >= _BASE_X[tidx])
+    # Candidates whose header is not all in the buffer yet: only the last few bytes.
+    tail = int(np.searchsorted(cand, n - HEADER_LEN_V2 + 1))
+    hlen_all_tail = np.where(v2[tail:], HEADER_LEN_V2, HEADER_LEN_V1)
+    hdr_short = cand[tail:] + hlen_all_tail > n
+    plausible[tail:] &= ~hdr_short
+    resume = n
+    if not final and hdr_short.any():
+        resume = int(cand[tail + int(np.argmax(hdr_short))])
+    pi = np.flatnonzero(plausible)
+    cand = cand[pi]
+    v2 = v2[pi]
+    tidx = tidx[pi]
+    plen = plen[pi].astype(np.int64)
+    signed = v2 & ((incompat[pi] & IFLAG_SIGNED) != 0)
+    hlen = np.where(v2, HEADER_LEN_V2, HEADER_LEN_V1)
+    flen = hlen + plen + CRC_LEN
+    flen[signed] += SIGNATURE_LEN
+    complete = cand + flen <= n
+    if not final and not complete.all():
+        resume = min(resume, int(cand[int(np.argmax(~complete))]))
+    if resume < n:
+        k = int(np.searchsorted(cand, resume))
+        cand, hlen, plen, tidx, flen, signed, complete = (
+            a[:k] for a in (cand, hlen, plen, tidx, flen, signed, complete)
+        )
+    ci = np.flatnonzero(complete)
+    if ci.size == cand.size:
+        c, hl, pl = cand, hlen, plen
+    else:
+        c, hl, pl = cand[ci], hlen[ci], plen[ci]
+    covered = hl - 1 + pl  # the CRC covers everything after the magic up to the payload end
+    crc = crc_at(buf, c + 1, covered, _CRC_EXTRA_X[tidx[ci]])
+    got = _unaligned(buf, "<u2")[c + hl + pl]
+    ok = crc == got
+    v = ci[ok]
+    fs = cand[v] - stamp
+    fe = cand[v] + flen[v]
+    acc = v[_resolve_overlaps(fs, fe, last_end)]
+    if acc.size == cand.size:  # the usual clean case: every plausible candidate is a frame
+        afs, afe = fs, fe
+    else:
+        cand, tidx, plen, hlen, flen, signed = (a[acc] for a in (cand, tidx, plen, hlen, flen, signed))
+        afs = cand - stamp
+        afe = cand + flen
+    bad = c[~ok]
+    if bad.size:
+        inside = bad < last_end
+        if afs.size:
+            j = np.searchsorted(afs, bad, side="right") - 1
+            inside |= (j >= 0) & (bad < afe[np.maximum(j, 0)])
+        crc_failures = int(np.count_nonzero(~inside))
+    else:
+        crc_failures = 0
+    return _ScanResult(
+        start=cand,
+        table_index=tidx,
+        payload_len=plen,
+        header_len=hlen,
+        frame_len=flen,
+        signed=signed,
+        foot_start=afs,
+        foot_end=afe,
+        resume=resume,
+        crc_failures=crc_failures,
+    )
+
+
+class _Parser:
+    """Incremental state shared by the tlog reader and the stream parser: the carried tail."""
+
+    def __init__(self, stamp: int, names: frozenset[str] | None) -> None:
+        self._stamp = stamp
+        self._names = names
+        self._carry = np.zeros(0, dtype=np.uint8)
+        self._base = 0  # global offset of carry[0]
+        self._resume = 0  # global offset of the first undecided byte
+        self._last_end = 0  # global end of the last accepted footprint
+        self._total = 0
+
+    def buffer(self, extra: int) -> tuple[np.ndarray, int]:
+        """A fresh buffer holding the carry, with room for `extra` new bytes + padding.
+
+        Not zeroed (a big np.zeros per chunk costs more than parsing a small file): parse()
+        zeroes the padding after the bytes actually filled."""
+        nc = self._carry.shape[0]
+        buf = np.empty(nc + extra + _PAD, dtype=np.uint8)
+        buf[:nc] = self._carry
+        return buf, nc
+
+    def parse(self, buf: np.ndarray, n: int, final: bool, arrival_usec: int | None) -> Batch:
+        base = self._base
+        self._total = base + n
+        buf[n : n + _PAD] = 0
+        res = _scan(
+            buf,
+            n,
+            start_min=self._resume - base,
+            min_start=self._stamp - base,
+            last_end=self._last_end - base,
+            final=final,
+            stamp=self._stamp,
+        )
+        prev_end = self._last_end
+        if res.foot_end.size:
+            self._last_end = base + int(res.foot_end[-1])
+        # Skipped bytes: gaps between consecutive accepted footprints (they never overlap);
+        # at the end of input also the tail after the last one.
+        if res.foot_start.size:
+            ends = np.concatenate(([prev_end - base], res.foot_end[:-1]))
+            skipped = int((res.foot_start - ends).sum())
+        else:
+            skipped = 0
+        if final:
+            skipped += max(self._total - self._last_end, 0)
+        if self._stamp and res.start.size:
+            log_usec = _unaligned(buf, ">u8")[res.start - TLOG_STAMP_LEN].astype(np.int64)
+        else:
+            log_usec = np.full(res.start.shape[0], arrival_usec or 0, dtype=np.int64)
+        counts = np.bincount(res.table_index, minlength=len(TABLES.names))
+        frames = {TABLES.names[i]: int(counts[i]) for i in np.flatnonzero(counts).tolist()}
+        counters = Counters(
+            frames=frames,
+            crc_failures=res.crc_failures,
+            bytes_skipped=skipped,
+            signed_frames=int(np.count_nonzero(res.signed)),
+            bytes_total=n - (self._carry.shape[0]),
+        )
+        batch = Batch(
+            buf,
+            res.start,
+            base,
+            log_usec,
+            res.table_index,
+            res.payload_len,
+            res.header_len,
+            res.frame_len,
+            res.signed,
+            counters,
+            self._names,
+        )
+        # Carry from the first undecided candidate, with the stamp bytes before it.
+        resume_g = base + res.resume
+        keep_from = max(resume_g - self._stamp, base)
+        self._carry = buf[keep_from - base : n].copy()
+        self._base = keep_from
+        self._resume = resume_g
+        return batch
+
+
+def _check_names(names: Iterable[str] | None) -> frozenset[str] | None:
+    if names is None:
+        return None
+    if isinstance(names, str):
+        names = [names]
+    try:
+        return frozenset(layout(n).name for n in names)
+    except WireError as exc:
+        raise TlogError(str(exc)) from exc
+
+
+def _open(source: str | os.PathLike | BinaryIO) -> tuple[BinaryIO, bool]:
+    if isinstance(source, (str, os.PathLike)):
+        try:
+            return open(source, "rb"), True  # closed by read_tlog's finally
+        except OSError as exc:
+            raise TlogError(f"cannot open tlog {os.fspath(source)!r}: {exc.strerror}") from exc
+    if isinstance(source, io.TextIOBase) or not hasattr(source, "read"):
+        raise TlogError(f"need a path or a binary file, got {type(source).__name__}")
+    return source, False
+
+
+def _read_into(f: BinaryIO, view: memoryview) -> int:
+    """Fill view from f until full or end of file; returns bytes read."""
+    got = 0
+    readinto = getattr(f, "readinto", None)
+    while got < len(view):
+        if readinto is not None:
+            k = readinto(view[got:])
+        else:
+            data = f.read(len(view) - got)
+            if not isinstance(data, (bytes, bytearray)):
+                raise TlogError(f"file returned {type(data).__name__}, not bytes: open it in 'rb'")
+            k = len(data)
+            view[got : got + k] = data
+        if not k:
+            break
+        got += k
+    return got
+
+
+def read_tlog(
+    source: str | os.PathLike | BinaryIO,
+    *,
+    chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+    names: Iterable[str] | None = None,
+) -> Iterator[Batch]:
+    """Parse a tlog (8-byte big-endian microsecond stamp before each frame) chunk by chunk.
+
+    Memory is bounded by chunk_bytes (plus a carried tail under 300 bytes); a frame spanning a
+    chunk boundary is seen exactly once. Garbage or truncation yields fewer frames and more
+    skipped bytes, never an exception; a missing or unreadable file raises TlogError.
+    names: messages the caller wants decoded (Batch.arrays); every valid frame is still counted.
+    """
+    if int(chunk_bytes) < 1:
+        raise TlogError(f"chunk_bytes must be >= 1, got {chunk_bytes}")
+    wanted = _check_names(names)
+    f, owned = _open(source)
+    try:
+        parser = _Parser(TLOG_STAMP_LEN, wanted)
+        while True:
+            buf, nc = parser.buffer(int(chunk_bytes))
+            try:
+                got = _read_into(f, memoryview(buf)[nc : nc + int(chunk_bytes)])
+            except OSError as exc:
+                raise TlogError(f"cannot read tlog: {exc}") from exc
+            final = got < int(chunk_bytes)
+            batch = parser.parse(buf, nc + got, final, None)
+            yield batch
+            if final:
+                return
+    finally:
+        if owned:
+            f.close()
+
+
+def scan_tlog(
+    source: str | os.PathLike | BinaryIO,
+    names: Iterable[str],
+    *,
+    chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+) -> tuple[dict[str, np.ndarray], Counters]:
+    """Whole-log convenience: {name: all decoded frames of that message}, total counters.
+
+    The result grows with the log (about its HIGHRES_IMU share of the file size); the parse
+    itself stays within one chunk. For logs larger than memory iterate read_tlog instead.
+    """
+    wanted = _check_names(names) or frozenset()
+    out = {name: _Growing(decoded_dtype(name)) for name in wanted}
+    total = Counters()
+    for batch in read_tlog(source, chunk_bytes=chunk_bytes, names=wanted):
+        total.add(batch.counters)
+        for name in wanted:
+            out[name].append(batch.decode(name))
+    return {name: g.result() for name, g in out.items()}, total
+
+
+class _Growing:
+    """Append-only array grown in place (ndarray.resize reallocates, and large reallocations are
+    remapped rather than copied), so the peak stays near the result instead of twice it."""
+
+    def __init__(self, dtype: np.dtype) -> None:
+        self._dtype = dtype
+        self._raw = np.zeros(0, dtype=np.uint8)
+        self._used = 0
+
+    def append(self, part: np.ndarray) -> None:
+        raw = part.view(np.uint8).reshape(-1)
+        need = self._used + raw.shape[0]
+        if need > self._raw.shape[0]:
+            self._raw.resize(max(need, self._raw.shape[0] * 3 // 2), refcheck=False)
+        self._raw[self._used : need] = raw
+        self._used = need
+
+    def result(self) -> np.ndarray:
+        self._raw.resize(self._used, refcheck=False)
+        return self._raw.view(self._dtype)
+
+
+class StreamParser:
+    """Parser for a live MAVLink byte stream (UDP datagrams, serial reads): no stamps.
+
+    feed() keeps an incomplete frame (under 300 bytes) for the next call; frames get the
+    arrival time the caller gives (microseconds, any clock it chooses).
+    """
+
+    def __init__(self, names: Iterable[str] | None = None) -> None:
+        self._parser = _Parser(0, _check_names(names))
+
+    def feed(self, data: bytes | bytearray | memoryview, arrival_usec: int = 0) -> Batch:
+        raw = np.frombuffer(data, dtype=np.uint8)
+        buf, nc = self._parser.buffer(raw.shape[0])
+        buf[nc : nc + raw.shape[0]] = raw
+        return self._parser.parse(buf, nc + raw.shape[0], False, int(arrival_usec))
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes held back (a frame begun but not complete yet)."""
+        return int(self._parser._carry.shape[0])
