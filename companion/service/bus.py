@@ -1,0 +1,429 @@
+"""Zenoh publishing: {key_prefix}/fix (Fix JSON), {key_prefix}/status, and a queryable that answers
+the last fix; the session opens in the background, so an absent router never blocks the service.
+
+listen() is `companion listen`: it prints what arrives on both keys as JSON lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import logging
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, TextIO
+
+import zenoh
+
+from companion.fix import Fix
+
+log = logging.getLogger(__name__)
+
+ZENOH_MODES = ("peer", "client", "router")
+_RETRY_MAX_S = 30.0
+
+
+class BusError(ValueError):
+    """Bad Zenoh settings, in one line that names the key."""
+
+
+def _check_prefix(prefix: str) -> None:
+    if (
+        not isinstance(prefix, str)
+        or not prefix
+        or prefix.startswith("/")
+        or prefix.endswith("/")
+        or any(c in prefix for c in "*$?#")
+    ):
+        raise BusError(f"zenoh.key_prefix: {prefix!r} must be a plain key: no wildcards, no edge '/'")
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """[zenoh]. Endpoints are Zenoh locators such as 'tcp/127.0.0.1:7447'."""
+
+    key_prefix: str = "companion/vehicle1"
+    mode: str = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    retry_s: float = 1.0  # first wait before reopening a session that failed to open (doubles)
+
+    def __post_init__(self) -> None:
+        _check_prefix(self.key_prefix)
+        if self.mode not in ZENOH_MODES:
+            raise BusError(f"zenoh.mode: {self.mode!r} is not one of {', '.join(ZENOH_MODES)}")
+        for label, eps in (("connect", self.connect), ("listen", self.listen)):
+            for ep in eps:
+                if not isinstance(ep, str) or "/" not in ep:
+                    raise BusError(f"zenoh.{label}: {ep!r} is not a locator like 'tcp/127.0.0.1:7447'")
+        if self.mode == "client" and not self.connect and not self.multicast_scouting:
+            raise BusError("zenoh.connect: client mode needs a router endpoint (or multicast_scouting)")
+        if not self.retry_s > 0:
+            raise BusError("zenoh retry_s must be > 0")
+
+    @property
+    def fix_key(self) -> str:
+        return f"{self.key_prefix}/fix"
+
+    @property
+    def status_key(self) -> str:
+        return f"{self.key_prefix}/status"
+
+    @classmethod
+    def from_config(cls, zenoh_cfg: Any, **overrides: Any) -> BusSettings:
+        """From companion.config's ZenohConfig."""
+        return cls(
+            key_prefix=zenoh_cfg.key_prefix,
+            mode=zenoh_cfg.mode,
+            connect=tuple(zenoh_cfg.connect),
+            listen=tuple(zenoh_cfg.listen),
+            multicast_scouting=getattr(zenoh_cfg, "multicast_scouting", False),
+            **overrides,
+        )
+
+    def zenoh_config(self) -> zenoh.Config:
+        """The session configuration (keys of zenoh's DEFAULT_CONFIG.json5)."""
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        return cfg
+
+
+def _clean(v: Any) -> Any:
+    """JSON without NaN/inf (null, as in Fix JSON); tuples as lists."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+def status_json(status: dict[str, Any]) -> str:
+    """The status payload: {"type": "status", ...} with non-finite numbers as null."""
+    return json.dumps({"type": "status", **_clean(status)}, allow_nan=False, separators=(",", ":"))
+
+
+class FixBus:
+    """Publisher of fixes and status on one Zenoh session, opened by a background thread.
+
+    publish_*() never block: before the session is up (or with nobody listening) they only
+    remember the latest payload; it goes out once the session opens, and again whenever a
+    subscriber appears (matching listener), so a late peer still gets the latest fix. The
+    queryable on {prefix}/fix answers with the last fix at any time.
+    """
+
+    def __init__(self, settings: BusSettings) -> None:
+        self.settings = settings
+        self._lock = threading.Lock()
+        self._closing = threading.Event()
+        self._opened = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._session: Any = None
+        self._pub_fix: Any = None
+        self._pub_status: Any = None
+        self._entities: list[Any] = []
+        self._last_fix: str | None = None
+        self._last_status: str | None = None
+        self.counters = {"fix_put": 0, "status_put": 0, "dropped": 0, "queries": 0, "open_failures": 0}
+        self.last_error: str | None = None
+
+    # --- lifecycle -------------------------------------------------------------------------------
+
+    def start(self) -> FixBus:
+        """Open the session in the background (retrying with back-off until close())."""
+        if self._thread is None:
+            # A daemon thread only because zenoh.open may sit in a TCP connect to an absent
+            # router: close() must never wait on it, and the process must still be able to exit.
+            self._thread = threading.Thread(target=self._open_loop, name="zenoh-open", daemon=True)
+            self._thread.start()
+        return self
+
+    def wait_open(self, timeout_s: float) -> bool:
+        """True once the session is open (for tests and for `companion listen`)."""
+        return self._opened.wait(timeout_s)
+
+    @property
+    def is_open(self) -> bool:
+        return self._opened.is_set()
+
+    def has_subscribers(self, which: str = "fix") -> bool:
+        """Whether Zenoh knows of a subscriber matching {prefix}/fix (or /status) right now."""
+        with self._lock:
+            pub = self._pub_fix if which == "fix" else self._pub_status
+        try:
+            return bool(pub is not None and pub.matching_status.matching)
+        except zenoh.ZError:
+            return False
+
+    def peers(self) -> int:
+        """Zenoh peers and routers this session is connected to right now."""
+        with self._lock:
+            s = self._session
+        if s is None:
+            return 0
+        try:
+            info = s.info
+            return len(info.peers_zid()) + len(info.routers_zid())
+        except zenoh.ZError:
+            return 0
+
+    def _open_loop(self) -> None:
+        delay = self.settings.retry_s
+        while not self._closing.is_set():
+            try:
+                session = zenoh.open(self.settings.zenoh_config())
+            except zenoh.ZError as exc:
+                self.counters["open_failures"] += 1
+                self.last_error = str(exc).splitlines()[0]
+                log.warning(
+                    "zenoh: cannot open a %s session (%s); retrying in %.0f s",
+                    self.settings.mode,
+                    self.last_error,
+                    delay,
+                )
+                if self._closing.wait(delay):
+                    return
+                delay = min(2 * delay, _RETRY_MAX_S)
+                continue
+            try:
+                self._declare(session)
+            except zenoh.ZError as exc:
+                self.last_error = str(exc).splitlines()[0]
+                log.warning("zenoh: declaring on the session failed: %s", self.last_error)
+                session.close()
+                if self._closing.wait(delay):
+                    return
+                continue
+            if self._closing.is_set():  # close() came while we were opening
+                self._close_session()
+            return
+
+    def _declare(self, session: Any) -> None:
+        s = self.settings
+        enc = zenoh.Encoding.APPLICATION_JSON
+        pub_fix = session.declare_publisher(s.fix_key, encoding=enc)
+        pub_status = session.declare_publisher(s.status_key, encoding=enc)
+        entities = [
+            session.declare_queryable(s.fix_key, self._on_query),
+            pub_fix.declare_matching_listener(lambda st: self._on_matching(st, "fix")),
+            pub_status.declare_matching_listener(lambda st: self._on_matching(st, "status")),
+        ]
+        with self._lock:
+            self._session, self._pub_fix, self._pub_status = session, pub_fix, pub_status
+            self._entities = entities
+            fix, status = self._last_fix, self._last_status
+        self._opened.set()
+        log.info("zenoh: %s session open, publishing on %s/{fix,status}", s.mode, s.key_prefix)
+        # Whatever was published before the session existed goes out now.
+        if fix is not None:
+            self._put("fix", fix)
+        if status is not None:
+            self._put("status", status)
+
+    def _close_session(self) -> None:
+        with self._lock:
+            session, entities = self._session, self._entities
+            self._session = self._pub_fix = self._pub_status = None
+            self._entities = []
+        for e in entities:
+            with contextlib.suppress(zenoh.ZError):
+                e.undeclare()
+        if session is not None:
+            try:
+                session.close()
+            except zenoh.ZError as exc:
+                log.warning("zenoh: closing the session: %s", exc)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        self._closing.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        self._close_session()
+        self._opened.clear()
+
+    def __enter__(self) -> FixBus:
+        return self.start()
+
+    def __exit__(self, *_exc: Any) -> None:
+        self.close()
+
+    # --- publishing ------------------------------------------------------------------------------
+
+    def _put(self, which: str, payload: str) -> bool:
+        with self._lock:
+            pub = self._pub_fix if which == "fix" else self._pub_status
+        # Not under the lock: zenoh's threads call back into us (queryable, matching listener).
+        if pub is None:
+            self.counters["dropped"] += 1
+            return False
+        try:
+            pub.put(payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+        except zenoh.ZError as exc:  # undeclared by close() meanwhile
+            self.counters["dropped"] += 1
+            self.last_error = str(exc)
+            return False
+        self.counters[f"{which}_put"] += 1
+        return True
+
+    def publish_fix(self, fix: Fix) -> bool:
+        """Publish on {prefix}/fix (and keep it for the queryable). False if not sent yet."""
+        payload = fix.to_json()
+        with self._lock:
+            self._last_fix = payload
+        return self._put("fix", payload)
+
+    def publish_status(self, status: dict[str, Any]) -> bool:
+        """Publish {"type": "status", ...status} on {prefix}/status. False if not sent yet."""
+        payload = status_json(status)
+        with self._lock:
+            self._last_status = payload
+        return self._put("status", payload)
+
+    @property
+    def last_fix_json(self) -> str | None:
+        with self._lock:
+            return self._last_fix
+
+    # --- zenoh callbacks (zenoh's own threads) ---------------------------------------------------
+
+    def _on_query(self, query: Any) -> None:
+        self.counters["queries"] += 1
+        with self._lock:
+            fix = self._last_fix
+        try:
+            if fix is None:
+                query.reply_err(json.dumps({"error": "no fix yet"}), encoding=zenoh.Encoding.APPLICATION_JSON)
+            else:
+                query.reply(self.settings.fix_key, fix, encoding=zenoh.Encoding.APPLICATION_JSON)
+        except zenoh.ZError as exc:
+            log.warning("zenoh: answering a query failed: %s", exc)
+
+    def _on_matching(self, status: Any, which: str) -> None:
+        if not status.matching:
+            return
+        with self._lock:
+            payload = self._last_fix if which == "fix" else self._last_status
+        if payload is not None:
+            self._put(which, payload)
+
+
+# --- companion listen --------------------------------------------------------------------------
+
+
+def listen(
+    settings: BusSettings,
+    *,
+    count: int | None = None,
+    timeout_s: float | None = None,
+    out: TextIO | None = None,
+    stop: threading.Event | None = None,
+    query_first: bool = True,
+) -> int:
+    """Print every fix/status payload under settings.key_prefix as one JSON line on `out`.
+
+    First asks the queryable for the last fix (query_first), then subscribes. Stops after
+    `count` lines, after timeout_s (monotonic), or when `stop` is set. A payload identical to
+    the previous one on the same key (a republished fix) is printed once. Returns 0, or 1 if
+    count lines did not arrive before the timeout.
+    """
+    out = out if out is not None else sys.stdout
+    stop = stop or threading.Event()
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    inbox: queue.Queue[tuple[str, str]] = queue.Queue()
+
+    def left() -> float | None:
+        return None if deadline is None else max(0.0, deadline - time.monotonic())
+
+    session = None
+    delay = settings.retry_s
+    while session is None:
+        try:
+            session = zenoh.open(settings.zenoh_config())
+        except zenoh.ZError as exc:
+            remaining = left()
+            print(f"companion listen: cannot open zenoh session: {str(exc).splitlines()[0]}", file=sys.stderr)
+            if remaining is not None and remaining <= 0:
+                return 1
+            if stop.wait(delay if remaining is None else min(delay, remaining)):
+                return 0
+            delay = min(2 * delay, _RETRY_MAX_S)
+
+    def on_sample(sample: Any) -> None:
+        inbox.put((str(sample.key_expr), sample.payload.to_string()))
+
+    def on_reply(reply: Any) -> None:
+        ok = reply.ok
+        if ok is not None:
+            inbox.put((str(ok.key_expr), ok.payload.to_string()))
+
+    printed = 0
+    last: dict[str, str] = {}
+    try:
+        subs = [
+            session.declare_subscriber(settings.fix_key, on_sample),
+            session.declare_subscriber(settings.status_key, on_sample),
+        ]
+        if query_first:
+            session.get(settings.fix_key, on_reply, timeout=2.0)
+        try:
+            while not stop.is_set() and (count is None or printed < count):
+                remaining = left()
+                if remaining is not None and remaining <= 0:
+                    break
+                try:
+                    key, payload = inbox.get(timeout=0.1 if remaining is None else min(0.1, remaining))
+                except queue.Empty:
+                    continue
+                if last.get(key) == payload:
+                    continue
+                last[key] = payload
+                out.write(payload + "\n")
+                out.flush()
+                printed += 1
+        except KeyboardInterrupt:  # Ctrl-C ends an unbounded `companion listen` normally
+            return 0
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+    return 1 if count is not None and printed < count else 0
+
+
+def main(argv: list[str]) -> int:
+    """`python -m companion.service.bus --prefix P --connect tcp/127.0.0.1:7447 --count 1 --timeout 5`."""
+    p = argparse.ArgumentParser(prog="companion listen", description="Print fixes and status from Zenoh.")
+    p.add_argument("--prefix", default="companion/vehicle1")
+    p.add_argument("--mode", default="peer", choices=ZENOH_MODES)
+    p.add_argument("--connect", action="append", default=[], metavar="LOCATOR")
+    p.add_argument("--listen", action="append", default=[], metavar="LOCATOR")
+    p.add_argument("--multicast-scouting", action="store_true")
+    p.add_argument("--count", type=int)
+    p.add_argument("--timeout", type=float, metavar="S")
+    p.add_argument("--no-query", action="store_true", help="do not ask for the last fix first")
+    a = p.parse_args(argv)
+    try:
+        settings = BusSettings(
+            key_prefix=a.prefix,
+            mode=a.mode,
+            connect=tuple(a.connect),
+            listen=tuple(a.listen),
+            multicast_scouting=a.multicast_scouting,
+        )
+    except BusError as exc:
+        print(f"companion listen: error: {exc}", file=sys.stderr)
+        return 2
+    return listen(settings, count=a.count, timeout_s=a.timeout, query_first=not a.no_query)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,271 @@
+"""Zenoh publishing with real sessions on loopback (peer mode, multicast scouting off, explicit
+endpoints): a subscriber in another process, the queryable, a late peer, an absent router;
+the state file's atomic save and restore."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import logging
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import zenoh
+from helpers_net import REPO, free_tcp_port, stop_process, wait_until
+
+from companion.fix import Fix
+from companion.service.bus import BusError, BusSettings, FixBus, listen, status_json
+from companion.service.statefile import StateFile
+
+PREFIX = "test/vehicle7"
+
+
+def make_fix(**kw) -> Fix:
+    base = dict(
+        lat_deg=50.45,
+        lon_deg=30.52,
+        alt_m=180.0,
+        heading_deg=12.5,
+        roll_deg=0.1,
+        pitch_deg=-0.1,
+        sigma_lat_deg=0.01,
+        sigma_lon_deg=0.012,
+        sigma_heading_deg=0.4,
+        sigma_north_m=1100.0,
+        sigma_east_m=900.0,
+        t_start_s=10.0,
+        t_end_s=70.0,
+        samples=6000,
+        imu_message="HIGHRES_IMU",
+        method="test",
+        valid=True,
+        reason="",
+    )
+    base.update(kw)
+    return Fix(**base)
+
+
+def peer_settings(*, listen_port: int | None = None, connect_port: int | None = None, **kw) -> BusSettings:
+    return BusSettings(
+        key_prefix=PREFIX,
+        mode=kw.pop("mode", "peer"),
+        listen=(f"tcp/127.0.0.1:{listen_port}",) if listen_port else (),
+        connect=(f"tcp/127.0.0.1:{connect_port}",) if connect_port else (),
+        multicast_scouting=False,
+        **kw,
+    )
+
+
+def listener_process(port: int, *extra: str) -> subprocess.Popen:
+    """`companion listen` in another process, connecting to our session's endpoint."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "companion.service.bus",
+        "--prefix",
+        PREFIX,
+        "--connect",
+        f"tcp/127.0.0.1:{port}",
+    ]
+    return subprocess.Popen(
+        [*cmd, *extra],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ),
+    )
+
+
+def finish(proc: subprocess.Popen, timeout_s: float = 15.0) -> tuple[int, list[dict]]:
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    finally:
+        stop_process(proc)
+    return proc.returncode, [json.loads(line) for line in out.splitlines() if line.strip()]
+
+
+@pytest.fixture
+def bus():
+    port = free_tcp_port()
+    b = FixBus(peer_settings(listen_port=port)).start()
+    try:
+        assert b.wait_open(10.0)
+        b.port = port
+        yield b
+    finally:
+        b.close()
+
+
+def test_settings_are_checked():
+    with pytest.raises(BusError, match="key_prefix"):
+        BusSettings(key_prefix="a/*")
+    with pytest.raises(BusError, match="mode"):
+        BusSettings(mode="satellite")
+    with pytest.raises(BusError, match="locator"):
+        BusSettings(connect=("127.0.0.1:7447",))
+    assert json.loads(status_json({"x": float("nan"), "n": 3})) == {"type": "status", "x": None, "n": 3}
+
+
+def test_subscriber_in_another_process_receives_the_fix(bus):
+    proc = listener_process(bus.port, "--no-query", "--count", "2", "--timeout", "15")
+    try:
+        assert wait_until(lambda: bus.has_subscribers("fix") and bus.has_subscribers("status"), 10.0)
+        fix = make_fix()
+        assert bus.publish_fix(fix)
+        assert bus.publish_status({"state": "collecting", "counters": {"frames": 12}})
+        rc, lines = finish(proc)
+    finally:
+        stop_process(proc)
+    assert rc == 0
+    by_type = {d["type"]: d for d in lines}
+    assert by_type["fix"] == fix.to_dict()
+    assert by_type["status"] == {"type": "status", "state": "collecting", "counters": {"frames": 12}}
+
+
+def test_queryable_answers_the_last_fix(bus):
+    cfg = peer_settings(connect_port=bus.port).zenoh_config()
+    with zenoh.open(cfg) as s:
+        assert wait_until(lambda: bus.peers() >= 1, 10.0)
+        time.sleep(0.2)  # let the queryable's declaration reach the new peer
+        replies = list(s.get(f"{PREFIX}/fix", timeout=3.0))
+        assert replies and replies[0].err is not None  # nothing yet: an error reply, not silence
+        assert "no fix yet" in replies[0].err.payload.to_string()
+        restored = dataclasses.replace(make_fix(), restored=True)
+        bus.publish_fix(make_fix(lat_deg=10.0))
+        bus.publish_fix(restored)
+        replies = [r.ok for r in s.get(f"{PREFIX}/fix", timeout=3.0) if r.ok is not None]
+    assert len(replies) == 1
+    assert str(replies[0].encoding).startswith("application/json")
+    got = json.loads(replies[0].payload.to_string())
+    assert got == restored.to_dict() and got["restored"] is True
+
+
+def test_a_late_peer_still_gets_the_latest_fix(bus):
+    old, latest = make_fix(lat_deg=49.0), make_fix(lat_deg=49.5, t_end_s=90.0)
+    bus.publish_fix(old)  # nobody listens yet: gone on the wire, but the bus keeps the latest
+    bus.publish_fix(latest)
+    # Subscription only (no query): the latest fix is republished when the subscriber appears.
+    rc, lines = finish(listener_process(bus.port, "--no-query", "--count", "1", "--timeout", "15"))
+    assert rc == 0 and lines == [latest.to_dict()]
+    # And `companion listen` as users run it (query first): the same, printed once.
+    rc, lines = finish(listener_process(bus.port, "--count", "1", "--timeout", "15"))
+    assert rc == 0 and lines == [latest.to_dict()]
+
+
+def test_absent_router_never_blocks_and_the_latest_fix_goes_out_once_connected():
+    port = free_tcp_port()
+    bus = FixBus(peer_settings(connect_port=port, mode="client", retry_s=0.2))
+    router = None
+    try:
+        t0 = time.monotonic()
+        bus.start()
+        fix = make_fix(lat_deg=48.1)
+        assert bus.publish_fix(fix) is False  # no session yet: kept, not sent
+        assert bus.publish_status({"state": "waiting"}) is False
+        assert time.monotonic() - t0 < 0.2
+        time.sleep(0.5)
+        assert not bus.is_open and bus.counters["open_failures"] >= 1
+        # The router comes up, with a subscriber already on it.
+        rcfg = peer_settings(listen_port=port, mode="router").zenoh_config()
+        router = zenoh.open(rcfg)
+        got: list[str] = []
+        sub = router.declare_subscriber(f"{PREFIX}/fix", lambda s: got.append(s.payload.to_string()))
+        assert bus.wait_open(10.0)
+        assert wait_until(lambda: got, 10.0)
+        assert json.loads(got[-1]) == fix.to_dict()
+        sub.undeclare()
+    finally:
+        bus.close()
+        if router is not None:
+            router.close()
+
+
+def test_listen_prints_json_lines_and_times_out(bus):
+    out = io.StringIO()
+    settings = peer_settings(connect_port=bus.port)
+    result: list[int] = []
+    t = threading.Thread(target=lambda: result.append(listen(settings, count=2, timeout_s=15.0, out=out)))
+    t.start()
+    try:
+        assert wait_until(lambda: bus.has_subscribers("fix") and bus.has_subscribers("status"), 10.0)
+        bus.publish_fix(make_fix())
+        bus.publish_status({"state": "fix", "sensor_verdict": "navigation grade"})
+    finally:
+        t.join(20.0)
+    assert result == [0]
+    lines = [json.loads(x) for x in out.getvalue().splitlines()]
+    assert {d["type"] for d in lines} == {"fix", "status"}
+    # Nobody publishes on another prefix: the count is not reached, exit status 1.
+    quiet = BusSettings(key_prefix="test/nobody", connect=(f"tcp/127.0.0.1:{bus.port}",))
+    t0 = time.monotonic()
+    assert listen(quiet, count=1, timeout_s=0.5, out=io.StringIO()) == 1
+    assert time.monotonic() - t0 < 5.0
+
+
+# --- state file ----------------------------------------------------------------------------------
+
+
+def test_state_file_round_trip_marks_restored(tmp_path):
+    sf = StateFile(tmp_path / "last_fix.json")
+    fix = make_fix(ellipse_major_m=1234.5, landmark="mast", sensor_verdict="navigation grade")
+    assert sf.save(fix)
+    back = sf.load()
+    assert back is not None and back.restored is True
+    assert dataclasses.replace(back, restored=False) == fix
+    assert [p.name for p in tmp_path.iterdir()] == ["last_fix.json"]  # no temp file left
+    # An invalid fix never replaces a good one.
+    assert not sf.save(make_fix(valid=False, reason="moving", lat_deg=1.0))
+    assert sf.load().lat_deg == fix.lat_deg
+
+
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"",
+        b"{not json",
+        b'{"format": 1}',
+        b'{"format": 99, "fix": {}}',
+        b'{"format": 1, "fix": {"lat_deg": 1}}',
+        b"\xff\xfe",
+    ],
+)
+def test_corrupt_state_file_is_a_warning(tmp_path, caplog, content):
+    p = tmp_path / "last_fix.json"
+    p.write_bytes(content)
+    with caplog.at_level(logging.WARNING):
+        assert StateFile(p).load() is None
+    assert any("state file" in r.message for r in caplog.records)
+
+
+def test_missing_state_file_is_no_fix(tmp_path):
+    assert StateFile(tmp_path / "none.json").load() is None
+
+
+def test_interrupted_save_keeps_the_old_file(tmp_path, monkeypatch):
+    sf = StateFile(tmp_path / "last_fix.json")
+    good = make_fix()
+    assert sf.save(good)
+    before = (tmp_path / "last_fix.json").read_bytes()
+
+    def boom(*_a, **_k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", boom)
+    assert not sf.save(make_fix(lat_deg=1.0))  # logged, not raised
+    assert (tmp_path / "last_fix.json").read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["last_fix.json"]
+
+
+def test_restored_fix_is_republished(bus, tmp_path):
+    sf = StateFile(tmp_path / "last_fix.json")
+    sf.save(make_fix(lat_deg=47.25))
+    restored = StateFile(tmp_path / "last_fix.json").load()  # as after a restart
+    bus.publish_fix(restored)
+    rc, lines = finish(listener_process(bus.port, "--count", "1", "--timeout", "15"))
+    assert rc == 0 and lines[0]["lat_deg"] == 47.25 and lines[0]["restored"] is True

@@ -1,0 +1,504 @@
+"""Injection state machine: GPS_INPUT fields as pymavlink decodes them, stop on motion, gating,
+retries with back-off on the IMU clock; origin then home against the emulator over real UDP."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers_net import emulator_process, emulator_thread, free_udp_port, imu_tlog, read_record, wait_until
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink.dialects.v20 import development
+
+from companion.fix import Fix
+from companion.service.inject import (
+    MAV_CMD_DO_SET_GLOBAL_ORIGIN,
+    Injector,
+    InjectSettings,
+    gps_input_message,
+    parse_modes,
+)
+from companion.service.link import LinkSettings, MavlinkLink
+
+TARGET = (1, 1)
+
+
+def make_fix(**kw) -> Fix:
+    base = dict(
+        lat_deg=50.4501234,
+        lon_deg=30.5234567,
+        alt_m=181.5,
+        heading_deg=12.5,
+        roll_deg=0.3,
+        pitch_deg=-0.2,
+        sigma_lat_deg=0.008,
+        sigma_lon_deg=0.012,
+        sigma_heading_deg=0.5,
+        sigma_north_m=850.0,
+        sigma_east_m=1230.25,
+        t_start_s=10.0,
+        t_end_s=40.0,
+        samples=3000,
+        imu_message="HIGHRES_IMU",
+        method="test",
+        valid=True,
+        reason="",
+    )
+    base.update(kw)
+    return Fix(**base)
+
+
+def roundtrip(msg):
+    """Pack with one pymavlink codec and decode with another: what the autopilot would see."""
+    tx = mavlink2.MAVLink(None, 1, 191)
+    return mavlink2.MAVLink(None).decode(bytearray(msg.pack(tx)))
+
+
+def ack(command: int, result: int):
+    return mavlink2.MAVLink_command_ack_message(command, result, 0, 0, 1, 191)
+
+
+def steps(t0: float, t1: float, hz: float = 20.0):
+    """IMU times on a grid k / hz (exact in binary for hz = 20, 100)."""
+    k0, k1 = round(t0 * hz), round(t1 * hz)
+    return [k / hz for k in range(k0, k1)]
+
+
+def test_set_global_origin_id_matches_mavlink_development_xml():
+    assert development.MAV_CMD_DO_SET_GLOBAL_ORIGIN == MAV_CMD_DO_SET_GLOBAL_ORIGIN
+
+
+def test_parse_modes():
+    assert parse_modes("origin+home") == {"origin", "home"}
+    assert parse_modes("none") == frozenset()
+    assert parse_modes("gps_input+external_position") == {"gps_input", "external_position"}
+    for bad in ("", "origin+", "gps", "origin+home+moon"):
+        with pytest.raises(ValueError, match=r"inject\.mode"):
+            parse_modes(bad)
+
+
+def test_settings_refuse_to_shrink_accuracy():
+    with pytest.raises(ValueError, match="accuracy_scale"):
+        InjectSettings(accuracy_scale=0.5)
+
+
+# --- GPS_INPUT ---------------------------------------------------------------------------------
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    lat=st.floats(-89.9, 89.9),
+    lon=st.floats(-180.0, 179.9999),
+    heading=st.floats(0.0, 359.999),
+    sigma_n=st.floats(0.5, 20000.0),
+    sigma_e=st.floats(0.5, 20000.0),
+    scale=st.floats(1.0, 10.0),
+    t=st.floats(0.0, 1e5),
+)
+def test_gps_input_fields_as_decoded(lat, lon, heading, sigma_n, sigma_e, scale, t):
+    fix = make_fix(lat_deg=lat, lon_deg=lon, heading_deg=heading, sigma_north_m=sigma_n, sigma_east_m=sigma_e)
+    s = InjectSettings(modes=frozenset({"gps_input"}), accuracy_scale=scale)
+    m = roundtrip(gps_input_message(fix, t, s))
+    assert m.lat == round(lat * 1e7) and m.lon == round(lon * 1e7)
+    assert m.alt == pytest.approx(181.5, abs=1e-4)
+    assert m.fix_type == 3
+    assert m.ignore_flags == 0  # every field honestly set: nothing hidden
+    # 1-sigma horizontal = the larger axis here; float32 on the wire never below it.
+    assert m.horiz_accuracy >= max(sigma_n, sigma_e) * scale
+    assert m.horiz_accuracy == pytest.approx(max(sigma_n, sigma_e) * scale, rel=1e-6)
+    assert m.vert_accuracy >= s.sigma_alt_m
+    assert m.speed_accuracy >= s.speed_accuracy_m_s
+    assert (m.vn, m.ve, m.vd) == (0.0, 0.0, 0.0)
+    assert m.satellites_visible == s.satellites_visible
+    assert m.hdop == pytest.approx(min(99.99, m.horiz_accuracy / 2.0), rel=1e-5)
+    assert 1 <= m.yaw <= 36000
+    # yaw cdeg equals the heading on the circle (0 deg is sent as 36000).
+    d = (m.yaw / 100.0 - heading + 180.0) % 360.0 - 180.0
+    assert abs(d) <= 0.005 + 1e-9
+    assert m.time_usec == round(t * 1e6)
+
+
+@pytest.mark.parametrize(("heading", "yaw"), [(0.0, 36000), (359.996, 36000), (0.004, 36000), (90.0, 9000)])
+def test_gps_input_yaw_north_is_36000(heading, yaw):
+    m = roundtrip(gps_input_message(make_fix(heading_deg=heading), 1.0, InjectSettings()))
+    assert m.yaw == yaw
+
+
+def test_gps_input_yaw_unknown_when_heading_poor():
+    m = roundtrip(gps_input_message(make_fix(sigma_heading_deg=30.0), 1.0, InjectSettings()))
+    assert m.yaw == 0  # 0 = not available
+
+
+def gps_run(inj: Injector, fix_at, rest_at, t0=0.0, t1=10.0, hz=100.0):
+    """Drive update() on an IMU grid; returns (t, outputs) for every step."""
+    out = []
+    for t in steps(t0, t1, hz):
+        out.append((t, inj.update(fix_at(t), rest_at(t), t, TARGET)))
+    return out
+
+
+def test_gps_input_5_hz_on_imu_clock():
+    inj = Injector(InjectSettings(modes=frozenset({"gps_input"})))
+    fix = make_fix()
+    run = gps_run(inj, lambda t: fix, lambda t: True, 0.0, 10.0, hz=100.0)
+    times = [t for t, o in run for m in o.messages if m.get_type() == "GPS_INPUT"]
+    assert len(times) == 50
+    assert np.allclose(np.diff(times), 0.2, atol=1e-9)
+    # And on a coarser 20 Hz update grid: still 5.0 Hz, not 4 Hz from float rounding.
+    inj2 = Injector(InjectSettings(modes=frozenset({"gps_input"})))
+    run2 = gps_run(inj2, lambda t: fix, lambda t: True, 0.0, 10.0, hz=20.0)
+    assert sum(1 for _, o in run2 for m in o.messages if m.get_type() == "GPS_INPUT") == 50
+
+
+def test_gps_input_stops_the_step_motion_is_flagged():
+    inj = Injector(InjectSettings(modes=frozenset({"gps_input"})))
+    old = make_fix(t_end_s=4.0)
+    new = make_fix(t_start_s=7.5, t_end_s=8.0, lat_deg=50.46)
+    motion_from, motion_to = 5.0, 7.0
+
+    def fix_at(t):
+        return new if t >= 8.0 else old
+
+    def rest_at(t):
+        return not (motion_from <= t < motion_to)
+
+    run = gps_run(inj, fix_at, rest_at, 0.0, 10.0, hz=100.0)
+    sent = [(t, m) for t, o in run for m in o.messages]
+    # Not one message at or after the first moving sample until the new fix (t >= 8).
+    assert sent and all(t < motion_from or t >= 8.0 for t, _ in sent)
+    assert max(t for t, _ in sent if t < motion_from) >= motion_from - 0.2
+    first = next(o for t, o in run if t == motion_from)
+    assert not first.messages
+    assert any(e.outcome == "stopped" for e in first.events)
+    # Back at rest with the old fix: it predates the motion, so nothing is sent.
+    reasons = {e.reason for t, o in run if motion_to <= t < 8.0 for e in o.events}
+    assert "fix predates the last motion" in reasons
+    after = [m for t, m in sent if t >= 8.0]
+    assert after and all(m.lat == round(50.46e7) for m in after)
+
+
+UNUSABLE = [
+    (None, "no fix yet"),
+    (make_fix(valid=False, reason="consumer MEMS"), "fix invalid: consumer MEMS"),
+    (make_fix(sigma_east_m=6000.0), "horizontal 1-sigma 6000 m > max_sigma_m 5000 m"),
+    (make_fix(lon_deg=None, sigma_east_m=None), "fix has no longitude"),
+    (make_fix(restored=True), "restored fix (from before a restart) is published, not injected"),
+]
+
+
+@pytest.mark.parametrize(("fix", "reason"), [*UNUSABLE, (make_fix(alt_m=None), "fix has no altitude")])
+def test_nothing_injected_for_unusable_fixes(fix, reason):
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "home", "gps_input"}), max_sigma_m=5000.0))
+    outs = [inj.update(fix, True, t, TARGET) for t in steps(0.0, 30.0)]
+    assert not [m for o in outs for m in o.messages]
+    assert reason in {e.reason for o in outs for e in o.events if e.outcome == "skipped"}
+
+
+@pytest.mark.parametrize(("fix", "reason"), UNUSABLE)
+def test_no_external_position_for_unusable_fixes(fix, reason):
+    inj = Injector(InjectSettings(modes=frozenset({"external_position"}), max_sigma_m=5000.0))
+    outs = [inj.update(fix, True, t, TARGET) for t in steps(0.0, 10.0)]
+    assert not [m for o in outs for m in o.messages]
+    assert reason in {e.reason for o in outs for e in o.events}
+
+
+def test_external_position_without_altitude():
+    inj = Injector(InjectSettings(modes=frozenset({"external_position", "gps_input"})))
+    o = inj.update(make_fix(alt_m=None), True, 41.0, TARGET)
+    assert [m.get_type() for m in o.messages] == ["COMMAND_INT"]
+
+
+def test_nothing_without_autopilot_or_while_moving():
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "gps_input"})))
+    assert not inj.update(make_fix(), True, 50.0, None).messages
+    assert not inj.update(make_fix(), False, 50.1, TARGET).messages
+
+
+# --- origin / home -----------------------------------------------------------------------------
+
+
+def test_origin_retries_back_off_then_fallback_then_no_answer():
+    """No answer at all: 611 at t0 + 0, 1, 3, 7, 15 (delays 1, 2, 4, 8), then message 48 on the
+    same schedule, then 'no_answer'. Times are IMU seconds."""
+    s = InjectSettings(modes=frozenset({"origin"}))
+    inj = Injector(s)
+    fix = make_fix()
+    sent = []
+    events = []
+    for t in steps(100.0, 200.0):
+        o = inj.update(fix, True, t, TARGET)
+        sent += [(t, m) for m in o.messages]
+        events += o.events
+    sched = np.concatenate([[0.0], np.cumsum(s.retry_delays_s)])
+    cmd = [t for t, m in sent if m.get_type() == "COMMAND_INT"]
+    msg48 = [t for t, m in sent if m.get_type() == "SET_GPS_GLOBAL_ORIGIN"]
+    assert np.allclose(cmd, 100.0 + sched)
+    t_fallback = 100.0 + sched[-1] + s.retry_delays_s[-1]
+    assert np.allclose(msg48, t_fallback + sched)
+    assert all(m.command == MAV_CMD_DO_SET_GLOBAL_ORIGIN for t, m in sent if m.get_type() == "COMMAND_INT")
+    outcomes = [e.outcome for e in events]
+    assert outcomes.count("retry") == 2 * (s.max_tries - 1)
+    assert "fallback" in outcomes and outcomes[-1] == "no_answer"
+    assert inj.origin_state == "no_answer"
+    assert inj.counters["retries"] == 2 * (s.max_tries - 1)
+    assert inj.counters["commands_sent"] == 2 * s.max_tries
+
+
+def test_origin_payload_decoded():
+    inj = Injector(InjectSettings(modes=frozenset({"origin"})))
+    fix = make_fix(lon_deg=210.5)  # config allows 0..360: sent wrapped to -149.5
+    (m,) = inj.update(fix, True, 50.0, TARGET).messages
+    d = roundtrip(m)
+    assert d.command == 611 and d.frame == mavlink2.MAV_FRAME_GLOBAL
+    assert (d.target_system, d.target_component) == TARGET
+    assert d.x == round(fix.lat_deg * 1e7) and d.y == round(-149.5 * 1e7)
+    assert d.z == pytest.approx(181.5)
+
+
+def test_origin_unsupported_falls_back_and_is_confirmed():
+    inj = Injector(InjectSettings(modes=frozenset({"origin"})))
+    fix = make_fix()
+    inj.update(fix, True, 50.0, TARGET)
+    ev = inj.on_message(ack(611, mavlink2.MAV_RESULT_UNSUPPORTED), 50.05)
+    assert [e.outcome for e in ev] == ["fallback"]
+    (m,) = inj.update(fix, True, 50.1, TARGET).messages
+    d = roundtrip(m)
+    assert d.get_type() == "SET_GPS_GLOBAL_ORIGIN"
+    assert (d.latitude, d.longitude, d.altitude) == (
+        round(fix.lat_deg * 1e7),
+        round(fix.lon_deg * 1e7),
+        181500,
+    )
+    ev = inj.on_message(
+        mavlink2.MAVLink_gps_global_origin_message(d.latitude, d.longitude, d.altitude), 50.11
+    )
+    assert [e.outcome for e in ev] == ["confirmed"] and inj.origin_state == "confirmed"
+
+
+def test_origin_failed_is_already_set_and_home_checks_the_existing_origin():
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "home"})))
+    fix = make_fix()  # 1-sigma 1230 m
+    inj.update(fix, True, 50.0, TARGET)
+    ev = inj.on_message(ack(611, mavlink2.MAV_RESULT_FAILED), 50.05)
+    assert [e.outcome for e in ev] == ["origin_already_set"]
+    # Home first asks where that origin is.
+    (req,) = inj.update(fix, True, 50.1, TARGET).messages
+    assert req.command == mavlink2.MAV_CMD_REQUEST_MESSAGE and req.param1 == 49
+    # An origin 20 km away (a real GNSS set it?): home is left alone.
+    far = mavlink2.MAVLink_gps_global_origin_message(round(50.63e7), round(30.52e7), 150000)
+    inj.on_message(far, 50.2)
+    out = inj.update(fix, True, 50.25, TARGET)
+    assert not out.messages and inj.home_state == "refused"
+    assert "origin is" in inj.outcomes["home"].reason
+
+
+def test_home_after_origin_then_confirmed():
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "home"})))
+    fix = make_fix()
+    (o1,) = inj.update(fix, True, 50.0, TARGET).messages
+    assert not inj.update(fix, True, 50.05, TARGET).messages  # home waits for the origin
+    inj.on_message(ack(611, mavlink2.MAV_RESULT_ACCEPTED), 50.06)
+    inj.on_message(mavlink2.MAVLink_gps_global_origin_message(o1.x, o1.y, 181500), 50.07)
+    (h,) = inj.update(fix, True, 50.1, TARGET).messages
+    d = roundtrip(h)
+    assert d.get_type() == "COMMAND_LONG" and d.command == 179
+    assert d.param1 == 0 and math.isnan(d.param4)
+    assert d.param5 == pytest.approx(fix.lat_deg, abs=1e-5) and d.param6 == pytest.approx(
+        fix.lon_deg, abs=1e-5
+    )
+    inj.on_message(ack(179, mavlink2.MAV_RESULT_ACCEPTED), 50.12)
+    (req,) = inj.update(fix, True, 50.15, TARGET).messages
+    assert req.command == mavlink2.MAV_CMD_REQUEST_MESSAGE and req.param1 == 242
+    hp = mavlink2.MAVLink_home_position_message(
+        round(d.param5 * 1e7), round(d.param6 * 1e7), 181500, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0
+    )
+    ev = inj.on_message(hp, 50.2)
+    assert [e.outcome for e in ev] == ["confirmed"] and inj.home_state == "confirmed"
+    assert not [m for t in steps(50.25, 80.0) for m in inj.update(fix, True, t, TARGET).messages]
+
+
+def test_home_failed_is_retried_with_back_off_then_refused():
+    s = InjectSettings(modes=frozenset({"home"}))
+    inj = Injector(s)
+    fix = make_fix()
+    sent, acked = [], []
+    for t in steps(10.0, 60.0):
+        o = inj.update(fix, True, t, TARGET)
+        if o.messages:
+            sent.append(t)
+            acked.append(t + 0.01)  # the answer comes 10 ms later
+            inj.on_message(ack(179, mavlink2.MAV_RESULT_FAILED), acked[-1])
+    assert len(sent) == s.max_tries
+    # Each retry waits its back-off from the refusal: the first 50 ms step after ack + delay.
+    wait = np.array(sent[1:]) - np.array(acked[:-1])
+    assert np.all(wait >= np.array(s.retry_delays_s)) and np.all(wait < np.array(s.retry_delays_s) + 0.05)
+    assert inj.home_state == "refused" and "FAILED" in inj.outcomes["home"].reason
+
+
+def test_external_position_fields_and_retry_until_accepted():
+    inj = Injector(InjectSettings(modes=frozenset({"external_position"})))
+    fix = make_fix(t_end_s=40.0)
+    (m,) = inj.update(fix, True, 41.0, TARGET).messages
+    d = roundtrip(m)
+    assert d.command == mavlink2.MAV_CMD_EXTERNAL_POSITION_ESTIMATE and d.frame == mavlink2.MAV_FRAME_GLOBAL
+    assert d.param1 == pytest.approx(41.0) and d.param2 == pytest.approx(1.0)
+    assert d.param3 >= fix.sigma_horizontal_m and d.param3 == pytest.approx(1230.25)
+    assert (d.x, d.y) == (round(fix.lat_deg * 1e7), round(fix.lon_deg * 1e7)) and math.isnan(d.z)
+    ev = inj.on_message(ack(43003, mavlink2.MAV_RESULT_FAILED), 41.05)
+    assert ev[0].outcome == "retry"
+    assert not inj.update(fix, True, 41.5, TARGET).messages  # backing off 1 s
+    (m2,) = inj.update(fix, True, 42.05, TARGET).messages
+    assert m2.command == 43003
+    ev = inj.on_message(ack(43003, mavlink2.MAV_RESULT_ACCEPTED), 42.1)
+    assert ev[0].outcome == "accepted" and inj.counters["retries"] == 1
+    assert not inj.update(fix, True, 45.0, TARGET).messages  # once per fix
+    # A new fix: a new reset, but not more often than external_min_interval_s (5 s).
+    assert not inj.update(make_fix(t_end_s=44.0), True, 45.9, TARGET).messages
+    (m3,) = inj.update(make_fix(t_end_s=46.0), True, 46.5, TARGET).messages
+    assert roundtrip(m3).param2 == pytest.approx(0.5)
+
+
+def test_reboot_starts_over():
+    inj = Injector(InjectSettings(modes=frozenset({"origin"})))
+    inj.update(make_fix(), True, 50.0, TARGET)
+    inj.on_message(ack(611, mavlink2.MAV_RESULT_FAILED), 50.1)
+    assert inj.origin_state == "exists"
+    out = inj.update(make_fix(t_end_s=2.0), True, 3.0, TARGET)  # time since boot went back
+    assert any(e.outcome == "reset" for e in out.events)
+    assert [m.command for m in out.messages] == [611]
+
+
+# --- against the emulator over real UDP --------------------------------------------------------
+
+
+def run_service(link: MavlinkLink, inj: Injector, fix_of, until, timeout_s: float):
+    """The live loop in miniature: poll, feed answers, update on the IMU clock, send."""
+    imu_t = None
+    events = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        r = link.poll(0.05)
+        hi = r.decode("HIGHRES_IMU")
+        if hi.size:
+            imu_t = float(hi["time_usec"][-1]) * 1e-6
+        if imu_t is None:
+            continue
+        for m in r.messages:
+            events += inj.on_message(m, imu_t)
+        out = inj.update(fix_of(imu_t), True, imu_t, link.autopilot)
+        events += out.events
+        for m in out.messages:
+            link.send(m)
+        if until():
+            return events
+    raise AssertionError(f"timed out; events: {[(e.action, e.outcome, e.reason) for e in events]}")
+
+
+@pytest.fixture(scope="module")
+def tlog(tmp_path_factory) -> Path:
+    # Long enough that no test needs --loop (a loop sends the IMU clock back: a "reboot").
+    return imu_tlog(tmp_path_factory.mktemp("inject") / "imu.tlog", duration_s=30.0, rate_hz=100.0)
+
+
+def test_origin_then_home_against_emulator(tlog, tmp_path):
+    port = free_udp_port()
+    rec = tmp_path / "rec.jsonl"
+    fix = make_fix()
+    link = MavlinkLink(LinkSettings(url=f"udpin:127.0.0.1:{port}", imu_rate_hz=0))
+    link.open()  # bound before the autopilot starts talking
+    try:
+        with emulator_process(tlog, f"udpout:127.0.0.1:{port}", record=rec):
+            inj = Injector(InjectSettings(modes=frozenset({"origin", "home"})))
+            run_service(link, inj, lambda t: fix, lambda: inj.home_state == "confirmed", 15.0)
+            assert inj.origin_state == "confirmed"
+            assert inj.autopilot_origin == (round(fix.lat_deg * 1e7), round(fix.lon_deg * 1e7), 181500)
+            # A restarted companion: the autopilot keeps its origin (once per boot).
+            inj2 = Injector(InjectSettings(modes=frozenset({"origin", "home"})))
+            ev = run_service(link, inj2, lambda t: fix, lambda: inj2.home_state == "confirmed", 15.0)
+            # FAILED = "origin already set", then GPS_GLOBAL_ORIGIN shows it is at our fix.
+            assert "origin_already_set" in [e.outcome for e in ev]
+            assert inj2.origin_state == "confirmed"
+            got = wait_until(
+                lambda: [r for r in read_record(rec) if r["type"] in ("COMMAND_INT", "COMMAND_LONG")], 2
+            )
+    finally:
+        link.close()
+    cmds = [(r["type"], r["fields"]["command"]) for r in got if r["fields"]["command"] in (611, 179)]
+    # Origin strictly before home, in each run; the emulator saw our exact degE7 values.
+    assert cmds[:2] == [("COMMAND_INT", 611), ("COMMAND_LONG", 179)]
+    first = next(r for r in got if r["fields"]["command"] == 611)
+    assert (first["fields"]["x"], first["fields"]["y"]) == (
+        round(fix.lat_deg * 1e7),
+        round(fix.lon_deg * 1e7),
+    )
+    assert first["sysid"] == 1 and first["compid"] == 191
+
+
+def test_gps_input_against_emulator_stops_on_motion(tlog, tmp_path):
+    port = free_udp_port()
+    rec = tmp_path / "rec.jsonl"
+    fix = make_fix()
+    link = MavlinkLink(LinkSettings(url=f"udpin:127.0.0.1:{port}", imu_rate_hz=0))
+    link.open()  # bound before the autopilot starts talking
+    try:
+        with emulator_thread(tlog, f"udpout:127.0.0.1:{port}", record=rec):
+            inj = Injector(InjectSettings(modes=frozenset({"gps_input"}), gps_input_rate_hz=20.0))
+            motion_t = None
+            n_sent = 0
+            end = time.monotonic() + 15.0
+            while time.monotonic() < end:
+                r = link.poll(0.02)
+                hi = r.decode("HIGHRES_IMU")
+                if not hi.size:
+                    continue
+                imu_t = float(hi["time_usec"][-1]) * 1e-6
+                if n_sent >= 8 and motion_t is None:
+                    motion_t = imu_t
+                at_rest = motion_t is None
+                out = inj.update(fix, at_rest, imu_t, link.autopilot)
+                n_sent += sum(link.send(m) for m in out.messages)
+                if motion_t is not None and imu_t > motion_t + 0.5:
+                    break
+            assert motion_t is not None
+            got = wait_until(lambda: [r for r in read_record(rec) if r["type"] == "GPS_INPUT"], 2)
+    finally:
+        link.close()
+    assert len(got) == n_sent == 8
+    times = [r["fields"]["time_usec"] * 1e-6 for r in got]
+    assert max(times) < motion_t  # nothing stamped at or after the motion
+    f = got[0]["fields"]
+    assert (f["lat"], f["lon"]) == (round(fix.lat_deg * 1e7), round(fix.lon_deg * 1e7))
+    assert f["horiz_accuracy"] >= fix.sigma_horizontal_m and f["fix_type"] == 3 and f["ignore_flags"] == 0
+    assert f["yaw"] == 1250
+
+
+def test_external_position_against_emulator_refused_then_accepted_when_dead_reckoning(tlog, tmp_path):
+    """ArduPilot's rule (emulated): FAILED unless dead-reckoning; the injector backs off and
+    retries, and is ACCEPTED once a GPS stream has stopped for a while."""
+    port = free_udp_port()
+    fix = make_fix()
+    link = MavlinkLink(LinkSettings(url=f"udpin:127.0.0.1:{port}", imu_rate_hz=0))
+    s = InjectSettings(modes=frozenset({"external_position"}), retry_delays_s=(0.3, 0.3, 0.3, 0.3))
+    inj = Injector(s)
+    link.open()  # bound before the autopilot starts talking
+    try:
+        with emulator_thread(tlog, f"udpout:127.0.0.1:{port}", "--dead-reckoning-after", "0.5"):
+            assert wait_until(lambda: link.poll(0.05).autopilot, 5)
+            # A short GPS_INPUT burst, then silence: the emulated EKF is dead-reckoning 0.5 s later.
+            g = gps_input_message(fix, 1.0, s)
+            link.send(g)
+            ev = run_service(
+                link,
+                inj,
+                lambda t: fix,
+                lambda: inj.ext_state in ("accepted", "refused", "no_answer"),
+                10.0,
+            )
+    finally:
+        link.close()
+    assert inj.ext_state == "accepted", [(e.outcome, e.reason) for e in ev]
