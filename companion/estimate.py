@@ -1,0 +1,205 @@
+"""One stationary segment -> one Fix: measurement covariance, solve, and the verdict on validity.
+
+The covariance adds what the data cannot show (residual bias, int16 truncation) to what they show
+(batch-means scatter); ``valid`` is true only when every check a user would care about passes.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from companion.fix import Fix
+from companion.nav.constants import (
+    DEG_PER_H_TO_RAD_S,
+    EARTH_RATE_RAD_S,
+    STANDARD_GRAVITY_M_S2,
+    WGS84_A_M,
+)
+from companion.nav.solution import FixSolution, solve_fix
+from companion.segment import SegmentSummary
+
+if TYPE_CHECKING:
+    from companion.pipeline import PipelineSettings
+
+# Fail safe when the datasheet values are not configured (DESIGN.md): assume consumer MEMS.
+UNKNOWN_GYRO_BIAS_DEG_H = 180.0  # 0.05 deg/s in-run after boot calibration: 12x the Earth rate
+UNKNOWN_ACCEL_BIAS_MG = 50.0  # top of the consumer range (NAVIGATION.md grade table)
+# Gyro error / Earth rate above which heading is worse than ~6 deg even at the equator.
+NO_NORTH_RATIO = 0.1
+# |mean gyro| must be within this many 1-sigma (plus 2 % of Omega for scale errors) of Omega.
+EARTH_RATE_CONSISTENCY_SIGMA = 5.0
+CALIBRATED_AWAY_RATIO = 0.5  # below this fraction of Omega: the boot calibration removed it
+
+
+class StreamFacts(NamedTuple):
+    """What is known about the IMU stream itself (from the ingestion and the sample clock)."""
+
+    imu_message: str
+    rate_hz: float
+    gyro_lsb_rad_s: float = 0.0  # 0 for float fields; 1e-3 for SCALED_IMU*/RAW_IMU (truncated)
+    accel_lsb_m_s2: float = 0.0  # 0 for float fields; 9.80665e-3 for SCALED_IMU*/RAW_IMU
+    calibration_note: str = ""  # ingestion's reason to think the Earth rate was removed
+
+
+def gyro_bias_rad_s(settings: PipelineSettings) -> float:
+    """Configured 1-sigma residual gyro bias, rad/s (unknown -> consumer MEMS)."""
+    b = settings.gyro_bias_deg_h
+    return (UNKNOWN_GYRO_BIAS_DEG_H if b is None else b) * DEG_PER_H_TO_RAD_S
+
+
+def accel_bias_m_s2(settings: PipelineSettings) -> float:
+    """Configured 1-sigma residual accelerometer bias, m/s^2 (unknown -> consumer MEMS)."""
+    b = settings.accel_bias_mg
+    return (UNKNOWN_ACCEL_BIAS_MG if b is None else b) * 1e-3 * STANDARD_GRAVITY_M_S2
+
+
+def measurement_covariances(summary: SegmentSummary, settings: PipelineSettings,
+                            stream: StreamFacts) -> tuple[np.ndarray, np.ndarray]:
+    """Covariance (3x3 each) of the mean gyro (rad^2/s^2) and mean specific force (m^2/s^4) errors.
+
+    data covariance (batch means) + residual bias^2 I (a constant bias is unobservable at rest:
+    no amount of data removes it) + truncation. ArduPilot truncates toward zero, so an int16 mean
+    is off by up to 1 LSB per axis, depending on noise and signal: modelled as uniform on
+    [-1, 1] LSB, variance LSB^2 / 3, never averaged down.
+    """
+    eye = np.eye(3)
+    cov_w = summary.cov_omega_rad2_s2 + (gyro_bias_rad_s(settings) ** 2
+                                         + stream.gyro_lsb_rad_s**2 / 3.0) * eye
+    cov_f = summary.cov_f_m2_s4 + (accel_bias_m_s2(settings) ** 2
+                                   + stream.accel_lsb_m_s2**2 / 3.0) * eye
+    return 0.5 * (cov_w + cov_w.T), 0.5 * (cov_f + cov_f.T)
+
+
+def sensor_verdict(settings: PipelineSettings, stream: StreamFacts) -> str:
+    """What this IMU (as configured) and this stream can deliver, in a short phrase."""
+    err = max(gyro_bias_rad_s(settings), stream.gyro_lsb_rad_s / math.sqrt(3.0))
+    ratio = err / EARTH_RATE_RAD_S
+    if ratio >= NO_NORTH_RATIO:
+        return "cannot find north"
+    # latitude error ~ b / Omega rad (NAVIGATION.md "Latitude"), in metres on the Earth
+    if WGS84_A_M * ratio <= settings.max_sigma_m:
+        return "navigation grade: latitude and heading"
+    return "tactical: heading only"
+
+
+def _metres(x: float) -> str:
+    if not math.isfinite(x):
+        return "unknown"
+    return f"{x / 1000.0:.1f} km" if x >= 1000.0 else f"{x:.0f} m"
+
+
+def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts,
+                    cov_w: np.ndarray) -> list[str]:
+    reasons = []
+    msg = stream.imu_message or "IMU"
+    lsb = stream.gyro_lsb_rad_s
+    resolves = True
+    if lsb >= EARTH_RATE_RAD_S:
+        resolves = False
+        reasons.append(
+            f"{msg} gyro resolution {lsb * 1e3:.3g} mrad/s ({lsb / DEG_PER_H_TO_RAD_S:.0f} deg/h) "
+            f"is {lsb / EARTH_RATE_RAD_S:.0f}x the Earth rate: use HIGHRES_IMU"
+        )
+    bias = gyro_bias_rad_s(settings)
+    if bias >= EARTH_RATE_RAD_S:
+        resolves = False
+        assumed = ("" if settings.gyro_bias_deg_h is not None
+                   else " (gyro_bias_deg_h not set: assuming consumer MEMS)")
+        reasons.append(
+            f"gyro bias {bias / DEG_PER_H_TO_RAD_S:.3g} deg/h{assumed} is "
+            f"{bias / EARTH_RATE_RAD_S:.0f}x the Earth rate: this IMU cannot find north"
+        )
+    if not stream.rate_hz >= settings.min_rate_hz:
+        reasons.append(f"IMU at {stream.rate_hz:.3g} Hz is too slow "
+                       f"(min_rate_hz {settings.min_rate_hz:g})")
+    if stream.calibration_note:
+        reasons.append(stream.calibration_note)
+    if resolves:
+        norm = float(np.linalg.norm(summary.omega_b_rad_s))
+        sigma = math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov_w))), 0.0))
+        tol = EARTH_RATE_CONSISTENCY_SIGMA * sigma + 0.02 * EARTH_RATE_RAD_S
+        ratio = norm / EARTH_RATE_RAD_S
+        b_deg_h = bias / DEG_PER_H_TO_RAD_S
+        if norm < EARTH_RATE_RAD_S - tol and ratio < CALIBRATED_AWAY_RATIO:
+            reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: the boot gyro "
+                           "calibration probably removed it (set INS_GYR_CAL=0)")
+        elif norm < EARTH_RATE_RAD_S - tol:
+            reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: a bias or scale "
+                           f"error beyond gyro_bias_deg_h {b_deg_h:.3g}")
+        elif norm > EARTH_RATE_RAD_S + tol:
+            reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: a bias beyond "
+                           f"gyro_bias_deg_h {b_deg_h:.3g}, or the vehicle was turning")
+    return reasons
+
+
+def _opt(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts) -> Fix:
+    """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ')."""
+    cov_w, cov_f = measurement_covariances(summary, settings, stream)
+    reasons = _sensor_reasons(summary, settings, stream, cov_w)
+    if summary.duration_s < settings.min_rest_s:
+        reasons.append(f"rest of {summary.duration_s:.1f} s is shorter than min_rest_s "
+                       f"{settings.min_rest_s:g} s")
+    sol: FixSolution | None = None
+    try:
+        sol = solve_fix(summary.omega_b_rad_s, summary.f_b_m_s2, cov_w, cov_f, settings.landmarks,
+                        lat_method=settings.lat_method, lon_method=settings.lon_method)
+    except ValueError as exc:
+        reasons.append(f"no fix: {exc}")
+    if sol is not None:
+        if not settings.landmarks:
+            reasons.append("no landmark configured: longitude unknown")
+        elif sol.landmark is None:
+            reasons.extend(sol.problems or ("no landmark gave a longitude",))
+        if sol.ellipse is not None and math.isfinite(sol.ellipse.major_m):
+            horizontal = sol.ellipse.major_m
+            if not horizontal <= settings.max_sigma_m:
+                reasons.append(f"horizontal 1-sigma {_metres(horizontal)} exceeds max_sigma_m "
+                               f"{settings.max_sigma_m:g} m")
+        elif not sol.sigma_north_m <= settings.max_sigma_m:
+            reasons.append(f"horizontal 1-sigma at least {_metres(sol.sigma_north_m)} (latitude "
+                           f"alone) exceeds max_sigma_m {settings.max_sigma_m:g} m")
+    deg = math.degrees
+    common = dict(
+        alt_m=settings.alt_m,
+        t_start_s=summary.t_start_s,
+        t_end_s=summary.t_end_s,
+        samples=summary.samples,
+        imu_message=stream.imu_message,
+        method=f"{settings.lat_method}+{settings.lon_method}",
+        valid=not reasons,
+        reason="; ".join(reasons),
+        sensor_verdict=sensor_verdict(settings, stream),
+    )
+    if sol is None:
+        nan = math.nan
+        return Fix(lat_deg=nan, lon_deg=None, heading_deg=nan, roll_deg=nan, pitch_deg=nan,
+                   sigma_lat_deg=nan, sigma_lon_deg=None, sigma_heading_deg=nan,
+                   sigma_north_m=nan, sigma_east_m=None, **common)
+    ell = sol.ellipse
+    return Fix(
+        lat_deg=deg(sol.lat_rad),
+        lon_deg=_opt(deg(sol.lon_rad)),
+        heading_deg=deg(sol.heading_rad) % 360.0,
+        roll_deg=deg(sol.roll_rad),
+        pitch_deg=deg(sol.pitch_rad),
+        sigma_lat_deg=deg(sol.sigma("lat")),
+        sigma_lon_deg=_opt(deg(sol.sigma("lon"))),
+        sigma_heading_deg=deg(sol.sigma("heading")),
+        sigma_north_m=sol.sigma_north_m,
+        sigma_east_m=_opt(sol.sigma_east_m),
+        sigma_roll_deg=deg(sol.sigma("roll")),
+        sigma_pitch_deg=deg(sol.sigma("pitch")),
+        corr_north_east=_opt(sol.corr_north_east),
+        ellipse_major_m=None if ell is None else ell.major_m,
+        ellipse_minor_m=None if ell is None else ell.minor_m,
+        ellipse_azimuth_deg=None if ell is None else deg(ell.azimuth_rad),
+        landmark=sol.landmark,
+        **common,
+    )

@@ -1,0 +1,775 @@
+"""The streaming core shared by replay and the live service: IMU samples in, rests and fixes out.
+
+Driven only by the IMU message clock; any split of the stream into batches gives the same events.
+One Pipeline per IMU stream (the ingestion never mixes IMUs).
+
+Flow per sample: drop non-finite and repeated-time samples; a clock gap or a backwards clock ends
+the run (the rest cannot be assumed across it) and the sample rate is measured again from the next
+RATE_SAMPLES samples; the stationarity detector (companion.stationarity) decides rest or motion;
+samples of a rest, less the first and last ``edge_trim_s``, go into the segment statistics
+(companion.segment); after ``min_rest_s`` of used samples and then every ``update_interval_s`` a
+refined fix (companion.estimate) is emitted, and a final one when the rest ends.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.estimate import StreamFacts, estimate_fix
+from companion.fix import Fix
+from companion.nav.alignment import LATITUDE_METHODS
+from companion.nav.longitude import LONGITUDE_METHODS
+from companion.nav.solution import Landmark
+from companion.segment import SegmentStats
+from companion.stationarity import DetectorConfig, StationarityDetector, Transition
+
+RATE_SAMPLES = 17  # the sample period is the median of the first 16 intervals of a run
+SCALAR_BATCH_MAX = 48  # batches up to this size take the per-sample path (no numpy overhead)
+LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks of this size
+
+
+# ----------------------------------------------------------------------------- input
+
+
+@dataclass(frozen=True, eq=False)
+class ImuBatch:
+    """Consecutive samples of ONE IMU stream, FRD body frame, SI units.
+
+    t_s: (N,) seconds on the IMU message's own clock (time_usec or time_boot_ms), increasing.
+    omega_b_rad_s: (N, 3) angular rate; f_b_m_s2: (N, 3) specific force (about (0, 0, -g) level).
+    message: the MAVLink message the samples came from (e.g. "HIGHRES_IMU").
+    gyro_lsb_rad_s / accel_lsb_m_s2: field resolution; 0.0 for float fields, 1e-3 rad/s and
+    9.80665e-3 m/s^2 for SCALED_IMU*/RAW_IMU, whose int16 values ArduPilot truncates toward zero.
+    calibration_note: set by the ingestion when the Earth rate may have been calibrated away
+    (ArduPilot boot gyro calibration with unknown offsets), in words; "" otherwise. It becomes
+    one of the reasons a fix is not valid.
+    The arrays are copied and made read-only. Any N >= 0 is fine.
+    """
+
+    t_s: np.ndarray
+    omega_b_rad_s: np.ndarray
+    f_b_m_s2: np.ndarray
+    message: str = "HIGHRES_IMU"
+    gyro_lsb_rad_s: float = 0.0
+    accel_lsb_m_s2: float = 0.0
+    calibration_note: str = ""
+
+    def __post_init__(self) -> None:
+        t = np.array(self.t_s, dtype=np.float64, copy=True).reshape(-1)
+        w = np.array(self.omega_b_rad_s, dtype=np.float64, copy=True)
+        f = np.array(self.f_b_m_s2, dtype=np.float64, copy=True)
+        n = t.shape[0]
+        if w.size == 0 and n == 0:
+            w = w.reshape(0, 3)
+        if f.size == 0 and n == 0:
+            f = f.reshape(0, 3)
+        if w.shape != (n, 3) or f.shape != (n, 3):
+            raise ValueError(f"ImuBatch needs t_s (N,), omega_b_rad_s (N, 3), f_b_m_s2 (N, 3); got "
+                             f"{t.shape}, {w.shape}, {f.shape}")
+        for name in ("gyro_lsb_rad_s", "accel_lsb_m_s2"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"ImuBatch {name} must be finite and >= 0, got {v!r}")
+        if not isinstance(self.message, str) or not self.message:
+            raise ValueError(f"ImuBatch message must be a non-empty string, got {self.message!r}")
+        if self.calibration_note is None:
+            object.__setattr__(self, "calibration_note", "")
+        elif not isinstance(self.calibration_note, str):
+            raise ValueError(f"ImuBatch calibration_note must be a string, got "
+                             f"{self.calibration_note!r}")
+        for a in (t, w, f):
+            a.flags.writeable = False
+        object.__setattr__(self, "t_s", t)
+        object.__setattr__(self, "omega_b_rad_s", w)
+        object.__setattr__(self, "f_b_m_s2", f)
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+# ----------------------------------------------------------------------------- settings
+
+
+def _setting(default, help_text: str):
+    return field(default=default, metadata={"help": help_text})
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """Everything the pipeline needs; one TOML key per field (units in the names)."""
+
+    gyro_bias_deg_h: float | None = _setting(
+        None, "1-sigma residual gyro bias after calibration, deg/h (datasheet); None = unknown: "
+              "assume consumer MEMS (180 deg/h), which can never give a valid fix")
+    accel_bias_mg: float | None = _setting(
+        None, "1-sigma residual accelerometer bias, milli-g; None = unknown (50 mg assumed)")
+    landmarks: tuple[Landmark, ...] = _setting((), "sighted landmarks (companion.nav.Landmark)")
+    alt_m: float | None = _setting(None, "site altitude, m above MSL, copied into the Fix")
+    lat_method: str = _setting("atan2", f"latitude formula, one of {LATITUDE_METHODS}")
+    lon_method: str = _setting("geodesic", f"longitude solver, one of {LONGITUDE_METHODS}")
+    max_sigma_m: float = _setting(5000.0, "a fix is never valid above this horizontal 1-sigma, m")
+    min_rest_s: float = _setting(30.0, "used rest duration before the first fix, s")
+    update_interval_s: float = _setting(
+        5.0, "IMU time between refined fixes while still at rest, s (inf: only first and final)")
+    min_rate_hz: float = _setting(10.0, "slower IMU streams never give a valid fix, Hz")
+    max_gap_periods: float = _setting(
+        5.0, "a clock step longer than this many sample periods ends the rest (and the run)")
+    edge_trim_s: float = _setting(
+        1.0, "first and last seconds of each rest that are not used (detection delay), s")
+    taper_s: float = _setting(1.0, "cosine edge of the Tukey window of the segment means, s")
+    batch_block_s: float = _setting(2.0, "base block of the batch-means covariance, s")
+    batch_max_blocks: int = _setting(64, "block means kept before neighbours are merged (even)")
+    detector_window_s: float = _setting(0.1, "length of the detector's trapezoid low-pass, s")
+    detector_block_s: float = _setting(0.25, "block for the detector's noise statistics, s")
+    detector_settle_s: float = _setting(1.0, "quiet time needed to (re)acquire rest, s")
+    detector_reference_s: float = _setting(
+        60.0, "sliding window of the rest mean and noise level used by the motion test, s")
+    detector_false_alarm: float = _setting(
+        1e-9, "per-sample probability of a false motion decision at rest (Gaussian noise)")
+    detector_max_rate_deg_s: float = _setting(
+        5.0, "low-passed |gyro| above this is rotation, whatever the bias, deg/s")
+    detector_max_jitter_deg_s: float = _setting(
+        0.5, "gyro block means (detector_block_s) scattering more than this rms are motion, deg/s")
+    detector_max_jitter_m_s2: float = _setting(
+        0.3, "specific-force block means scattering more than this rms are motion, m/s^2")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "landmarks", tuple(self.landmarks))
+        for lm in self.landmarks:
+            if not isinstance(lm, Landmark):
+                raise ValueError(f"landmarks must be companion.nav.Landmark, got {lm!r}")
+        for name in ("gyro_bias_deg_h", "accel_bias_mg"):
+            v = getattr(self, name)
+            if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be None or a finite number >= 0, got {v!r}")
+        if self.alt_m is not None and not (_is_number(self.alt_m) and math.isfinite(self.alt_m)):
+            raise ValueError(f"alt_m must be None or finite, got {self.alt_m!r}")
+        if self.lat_method not in LATITUDE_METHODS:
+            raise ValueError(f"lat_method must be one of {LATITUDE_METHODS}, got "
+                             f"{self.lat_method!r}")
+        if self.lon_method not in LONGITUDE_METHODS:
+            raise ValueError(f"lon_method must be one of {LONGITUDE_METHODS}, got "
+                             f"{self.lon_method!r}")
+        positive = ("max_sigma_m", "update_interval_s", "min_rate_hz", "max_gap_periods",
+                    "batch_block_s", "detector_window_s", "detector_block_s",
+                    "detector_settle_s", "detector_reference_s", "detector_max_rate_deg_s",
+                    "detector_max_jitter_deg_s", "detector_max_jitter_m_s2")
+        for name in positive:
+            v = getattr(self, name)
+            if not (_is_number(v) and v > 0 and not math.isnan(v)):
+                raise ValueError(f"{name} must be > 0, got {v!r}")
+        for name in ("min_rest_s", "edge_trim_s", "taper_s"):
+            v = getattr(self, name)
+            if not (_is_number(v) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.max_gap_periods < 1.5:
+            raise ValueError(f"max_gap_periods must be >= 1.5, got {self.max_gap_periods!r}")
+        if not 0.0 < self.detector_false_alarm < 0.5:
+            raise ValueError(f"detector_false_alarm must be in (0, 0.5), got "
+                             f"{self.detector_false_alarm!r}")
+        if (not isinstance(self.batch_max_blocks, int) or self.batch_max_blocks < 16
+                or self.batch_max_blocks % 2):
+            raise ValueError(f"batch_max_blocks must be an even integer >= 16, got "
+                             f"{self.batch_max_blocks!r}")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+# ----------------------------------------------------------------------------- events
+
+
+@dataclass(frozen=True)
+class StateChanged:
+    """The pipeline state became ``state`` at the sample with IMU time ``t_s``.
+
+    States: "waiting" (start, or after a gap: not yet decided), "moving" (not at rest),
+    "collecting" (at rest, not yet min_rest_s of data), "fixed" (at rest, a fix was emitted).
+    """
+
+    state: str
+    t_s: float
+
+
+@dataclass(frozen=True)
+class MotionStarted:
+    """A rest ended: ``t_s`` is the IMU time of the first moving sample (the one that decided)."""
+
+    t_s: float
+
+
+@dataclass(frozen=True)
+class FixUpdate:
+    """A fix of the current rest: interim (refined every update_interval_s) or final."""
+
+    fix: Fix
+    final: bool
+
+
+@dataclass(frozen=True)
+class SegmentEnded:
+    """A rest segment closed. rest_*: detected rest (onset estimate .. end); used_*: samples used.
+
+    cause: "motion", "gap", "clock reset" or "end of log".
+    """
+
+    rest_start_t_s: float
+    rest_end_t_s: float
+    used_start_t_s: float
+    used_end_t_s: float
+    samples_used: int
+    cause: str
+
+
+Event = StateChanged | MotionStarted | FixUpdate | SegmentEnded
+
+
+@dataclass
+class PipelineCounters:
+    """Sample and event counts since the pipeline was created."""
+
+    samples_in: int = 0
+    samples_nonfinite: int = 0  # NaN or inf in time or data: dropped
+    samples_duplicate_time: int = 0  # same time stamp as the previous sample: dropped
+    samples_skipped: int = 0  # dropped while measuring the sample rate (a gap inside)
+    samples_forced_motion: int = 0  # saturated int16 or beyond the clip limits: motion
+    samples_used: int = 0  # entered a segment's statistics
+    clock_gaps: int = 0
+    clock_resets: int = 0  # the clock went backwards (autopilot reboot, log splice)
+    segments: int = 0
+    fixes: int = 0
+    motion_events: int = 0
+
+
+# ----------------------------------------------------------------------------- internals
+
+
+class _Rows:
+    """FIFO of samples: slices of read-only batch arrays, or rows (t, wx, wy, wz, fx, fy, fz).
+
+    The array path pushes slices by reference (no copy); the per-sample path appends plain
+    tuples to an open list (no numpy call per sample). Chunks are mutable lists:
+    ["a", t, w, f, lo, hi] or ["r", rows, lo].
+    """
+
+    __slots__ = ("_chunks", "first", "size")
+
+    def __init__(self, first: int = 0):
+        self._chunks: deque = deque()
+        self.size = 0
+        self.first = first  # index of the oldest row (run or rest index, as the owner counts)
+
+    def push(self, t, w, f, lo: int, hi: int) -> None:
+        if hi > lo:
+            self._chunks.append(["a", t, w, f, lo, hi])
+            self.size += hi - lo
+
+    def push_row(self, row: tuple) -> None:
+        chunks = self._chunks
+        if chunks and chunks[-1][0] == "r":
+            chunks[-1][1].append(row)
+        else:
+            chunks.append(["r", [row], 0])
+        self.size += 1
+
+    @staticmethod
+    def _avail(c) -> int:
+        return c[5] - c[4] if c[0] == "a" else len(c[1]) - c[2]
+
+    @staticmethod
+    def _advance(c, k: int) -> None:
+        if c[0] == "a":
+            c[4] += k
+        else:
+            c[2] += k
+            if c[2] > 256 and 2 * c[2] > len(c[1]):  # release consumed rows of the open list
+                del c[1][:c[2]]
+                c[2] = 0
+
+    def drop(self, k: int) -> None:
+        k = min(k, self.size)
+        self.size -= k
+        self.first += k
+        while k:
+            c = self._chunks[0]
+            avail = self._avail(c)
+            if avail <= k:
+                self._chunks.popleft()
+                k -= avail
+            else:
+                self._advance(c, k)
+                k = 0
+
+    def pop(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The k oldest rows as (t (k,), w (k, 3), f (k, 3)) arrays, removed from the queue."""
+        k = min(k, self.size)
+        parts = []
+        need = k
+        while need:
+            c = self._chunks[0]
+            avail = self._avail(c)
+            take = min(need, avail)
+            if c[0] == "a":
+                _, t, w, f, lo, _ = c
+                parts.append((t[lo:lo + take], w[lo:lo + take], f[lo:lo + take]))
+            else:
+                a = np.array(c[1][c[2]:c[2] + take], dtype=np.float64)
+                parts.append((a[:, 0], a[:, 1:4], a[:, 4:7]))
+            if take == avail:
+                self._chunks.popleft()
+            else:
+                self._advance(c, take)
+            need -= take
+        self.size -= k
+        self.first += k
+        if not parts:
+            return np.empty(0), np.empty((0, 3)), np.empty((0, 3))
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+
+    def times(self) -> np.ndarray:
+        parts = [c[1][c[4]:c[5]] if c[0] == "a" else np.array([r[0] for r in c[1][c[2]:]])
+                 for c in self._chunks]
+        return np.concatenate(parts) if parts else np.empty(0)
+
+    def time_at(self, index: int) -> float:
+        """Time of the row with index ``index`` (must be held)."""
+        k = index - self.first
+        for c in self._chunks:
+            avail = self._avail(c)
+            if k < avail:
+                return float(c[1][c[4] + k]) if c[0] == "a" else c[1][c[2] + k][0]
+            k -= avail
+        raise IndexError(index)
+
+
+class _Segment:
+    __slots__ = ("armed", "armed_t", "base_thr", "fifo", "first_used", "fixes", "last_t", "n_rest",
+                 "next_thr", "onset_t", "stats", "transferred")
+
+    def __init__(self, stats: SegmentStats, first_used: int, onset_t: float):
+        self.stats = stats
+        self.fifo = _Rows()
+        self.first_used = first_used  # run index of the first row that may be used
+        self.n_rest = 0  # rows pushed (after first_used)
+        self.transferred = 0  # rows handed to stats
+        self.base_thr = math.inf  # time of the first fix: first used t + min_rest_s
+        self.next_thr = math.inf
+        self.armed: int | None = None  # rest index of the row whose commit triggers a fix
+        self.armed_t = math.nan
+        self.fixes = 0
+        self.onset_t = onset_t
+        self.last_t = math.nan  # newest row seen in this rest
+
+
+class _Run:
+    """A stretch of the stream without gaps, at one measured sample rate."""
+
+    def __init__(self, settings: PipelineSettings, rate_hz: float, gyro_lsb: float,
+                 accel_lsb: float):
+        s = settings
+        self.rate_hz = rate_hz
+        self.period_s = 1.0 / rate_hz
+        self.gap_limit_s = s.max_gap_periods * self.period_s
+        cfg = DetectorConfig.for_rate(
+            rate_hz, window_s=s.detector_window_s, block_s=s.detector_block_s,
+            settle_s=s.detector_settle_s, edge_trim_s=s.edge_trim_s,
+            reference_s=s.detector_reference_s, false_alarm=s.detector_false_alarm,
+            max_rate_deg_s=s.detector_max_rate_deg_s, max_jitter_deg_s=s.detector_max_jitter_deg_s,
+            max_jitter_m_s2=s.detector_max_jitter_m_s2, gyro_lsb_rad_s=gyro_lsb,
+            accel_lsb_m_s2=accel_lsb)
+        self.detector = StationarityDetector(cfg)
+        self.trim = round(s.edge_trim_s * rate_hz)
+        # rows kept while moving: enough to reach back from the acquisition to onset + trim
+        self.hold = cfg.settle_blocks * cfg.block_len + 2 * cfg.half_window + 1
+        self.taper = round(s.taper_s * rate_hz)
+        self.block = max(4, round(s.batch_block_s * rate_hz))
+        self.n = 0  # rows given to the detector
+        self.recent = _Rows()
+        self.seg: _Segment | None = None
+
+
+# ----------------------------------------------------------------------------- the pipeline
+
+
+class Pipeline:
+    """IMU batches in, events out. ``feed`` any batch sizes; ``finish`` at the end of a log."""
+
+    def __init__(self, settings: PipelineSettings | None = None):
+        self.settings = settings if settings is not None else PipelineSettings()
+        self._counters = PipelineCounters()
+        self._forced_done = 0  # forced-motion count of finished runs
+        self._state = "waiting"
+        self._stream: tuple[str, float, float] | None = None
+        self._note = ""
+        self._t_last: float | None = None
+        self._pre = _Rows()
+        self._run: _Run | None = None
+        self.last_fix: Fix | None = None
+
+    # ------------------------------------------------------------------ views
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @property
+    def counters(self) -> PipelineCounters:
+        c = dataclasses.replace(self._counters)
+        forced = self._forced_done
+        if self._run is not None:
+            forced += self._run.detector.forced_count
+        c.samples_forced_motion = forced
+        return c
+
+    @property
+    def rate_hz(self) -> float:
+        """Sample rate of the current run (nan before it was measured)."""
+        return self._run.rate_hz if self._run is not None else math.nan
+
+    @property
+    def detector(self) -> StationarityDetector | None:
+        return self._run.detector if self._run is not None else None
+
+    # ------------------------------------------------------------------ input
+
+    def feed(self, batch: ImuBatch) -> list[Event]:
+        """Process one batch; returns the events it caused, in sample order."""
+        if not isinstance(batch, ImuBatch):
+            raise ValueError(f"feed() needs an ImuBatch, got {type(batch).__name__}")
+        st = self._stream
+        if st is None:
+            self._stream = st = (batch.message, float(batch.gyro_lsb_rad_s),
+                                 float(batch.accel_lsb_m_s2))
+        elif (batch.message != st[0] or batch.gyro_lsb_rad_s != st[1]
+              or batch.accel_lsb_m_s2 != st[2]):
+            raise ValueError(f"one pipeline per IMU stream: got {batch.message} (LSB "
+                             f"{batch.gyro_lsb_rad_s:g}, {batch.accel_lsb_m_s2:g}) after {st[0]} "
+                             f"(LSB {st[1]:g}, {st[2]:g})")
+        self._note = batch.calibration_note
+        t = batch.t_s
+        n = t.shape[0]
+        self._counters.samples_in += n
+        events: list[Event] = []
+        if n == 0:
+            return events
+        w, f = batch.omega_b_rad_s, batch.f_b_m_s2
+        if n == 1:
+            self._one(t, w, f, 0, t.item(), w.tolist()[0], f.tolist()[0], events)
+        elif n <= SCALAR_BATCH_MAX:
+            for i, (ti, wi, fi) in enumerate(zip(t.tolist(), w.tolist(), f.tolist(), strict=True)):
+                self._one(t, w, f, i, ti, wi, fi, events)
+        else:
+            self._many(t, w, f, events)
+        return events
+
+    def finish(self) -> list[Event]:
+        """End of the log: close the open rest (final fix if long enough); state -> waiting."""
+        events: list[Event] = []
+        run = self._run
+        if run is not None:
+            if run.seg is not None:
+                self._close(run, "end of log", run.seg.last_t, events)
+            self._forced_done += run.detector.forced_count
+        self._run = None
+        self._pre = _Rows()
+        self._set_state("waiting", self._t_last if self._t_last is not None else math.nan, events)
+        return events
+
+    # ------------------------------------------------------------------ sample hygiene
+
+    def _many(self, t, w, f, events) -> None:
+        ok = np.isfinite(t) & np.isfinite(w).all(axis=1) & np.isfinite(f).all(axis=1)
+        if not ok.all():
+            self._counters.samples_nonfinite += int(t.shape[0] - np.count_nonzero(ok))
+            t, w, f = t[ok], w[ok], f[ok]
+        if t.shape[0] > 1 or (t.shape[0] == 1 and self._t_last is not None):
+            prev = np.concatenate(([self._t_last if self._t_last is not None else -math.inf],
+                                   t[:-1]))
+            dup = t == prev
+            if dup.any():
+                self._counters.samples_duplicate_time += int(np.count_nonzero(dup))
+                keep = ~dup
+                t, w, f = t[keep], w[keep], f[keep]
+        n, p = t.shape[0], 0
+        while p < n:
+            run = self._run
+            if run is None:
+                p = self._pre_push(t, w, f, p, n, events)
+                continue
+            prev = np.concatenate(([self._t_last], t[p:n - 1]))
+            dt = t[p:n] - prev
+            brk = (dt < 0.0) | (dt > run.gap_limit_s)
+            j = p + int(np.argmax(brk)) if brk.any() else n
+            if j > p:
+                self._rows(run, t, w, f, p, j, events)
+                self._t_last = float(t[j - 1])
+            if j < n:
+                self._break(float(t[j]), bool(dt[j - p] < 0.0), events)
+            p = j
+
+    def _one(self, t, w, f, i: int, ti: float, wi, fi, events) -> None:
+        """Sample i of a small batch (the live path); same effect as the array path."""
+        w0, w1, w2 = wi
+        f0, f1, f2 = fi
+        s = ti + w0 + w1 + w2 + f0 + f1 + f2
+        if s - s != 0.0:  # NaN or inf anywhere (inf - inf is NaN)
+            self._counters.samples_nonfinite += 1
+            return
+        last = self._t_last
+        if ti == last:
+            self._counters.samples_duplicate_time += 1
+            return
+        run = self._run
+        if run is not None:
+            dt = ti - last
+            if dt < 0.0 or dt > run.gap_limit_s:
+                self._break(ti, dt < 0.0, events)
+                run = None
+        if run is None:
+            self._pre_push(t, w, f, i, i + 1, events)
+            return
+        self._t_last = ti
+        idx = run.n
+        run.n = idx + 1
+        tr = run.detector.step(w0, w1, w2, f0, f1, f2)
+        row = (ti, w0, w1, w2, f0, f1, f2)
+        seg = run.seg
+        if tr is None:
+            if seg is None:
+                rec = run.recent
+                rec.push_row(row)
+                if rec.size > 2 * run.hold + 64:
+                    rec.drop(rec.size - run.hold)
+            elif idx >= seg.first_used and seg.n_rest:  # the common case, inline
+                seg.fifo.push_row(row)
+                nr = seg.n_rest = seg.n_rest + 1
+                seg.last_t = ti
+                if seg.armed is None and ti >= seg.next_thr:
+                    seg.armed, seg.armed_t = nr - 1, ti
+                while seg.armed is not None and seg.armed + run.trim + 1 <= seg.n_rest:
+                    self._fire(run, seg, events)
+                if seg.n_rest - run.trim - seg.transferred >= LAZY_TRANSFER_ROWS:
+                    self._transfer(seg, seg.n_rest - run.trim)
+            else:
+                self._rest_rows(run, t, w, f, i, i + 1, idx, events)
+            return
+        self._transition(run, tr, ti, idx, lambda q: q.push_row(row), events)
+
+    def _break(self, t_next: float, backwards: bool, events) -> None:
+        """A gap or a backwards clock before the sample at t_next: the run ends."""
+        run = self._run
+        if backwards:
+            self._counters.clock_resets += 1
+        else:
+            self._counters.clock_gaps += 1
+        if run is not None:
+            if run.seg is not None:
+                self._close(run, "clock reset" if backwards else "gap", run.seg.last_t, events)
+            self._forced_done += run.detector.forced_count
+        self._run = None
+        self._pre = _Rows()
+        self._t_last = None  # the next sample starts afresh (do not count the reset twice)
+        self._set_state("waiting", t_next, events)
+
+    def _pre_push(self, t, w, f, p: int, n: int, events) -> int:
+        """Collect the first RATE_SAMPLES rows of a run, measure the rate, start the run."""
+        i = p
+        while i < n:
+            if self._t_last is not None and t[i] < self._t_last:
+                self._counters.clock_resets += 1
+                self._counters.samples_skipped += self._pre.size
+                self._pre = _Rows()
+            need = RATE_SAMPLES - self._pre.size
+            stop = min(n, i + need)
+            back = np.nonzero(np.diff(t[i:stop]) < 0.0)[0]
+            if back.size:
+                stop = i + int(back[0]) + 1
+            self._pre.push(t, w, f, i, stop)
+            self._t_last = float(t[stop - 1])
+            i = stop
+            if self._pre.size < RATE_SAMPLES:
+                continue
+            ts = self._pre.times()
+            d = np.diff(ts)
+            period = float(np.median(d))
+            gaps = np.nonzero(d > self.settings.max_gap_periods * period)[0]
+            if gaps.size:
+                g = int(gaps[-1]) + 1
+                self._counters.clock_gaps += 1
+                self._counters.samples_skipped += g
+                self._pre.drop(g)
+                continue
+            facts = self._stream
+            run = _Run(self.settings, 1.0 / period, facts[1], facts[2])
+            self._run = run
+            tt, ww, ff = self._pre.pop(self._pre.size)
+            self._pre = _Rows()
+            self._rows(run, tt, ww, ff, 0, tt.shape[0], events)
+            return i
+        return i
+
+    # ------------------------------------------------------------------ routing
+
+    def _rows(self, run: _Run, t, w, f, p: int, j: int, events) -> None:
+        """Rows p..j-1 of a gap-free stretch of the current run (array path)."""
+        base = run.n
+        transitions = run.detector.process(w[p:j], f[p:j])
+        run.n = base + (j - p)
+        pos = p
+        for tr in transitions:
+            k = p + (tr.index - base)
+            if tr.kind == "motion":
+                if k > pos:
+                    self._rest_rows(run, t, w, f, pos, k, base + (pos - p), events)
+            elif k + 1 > pos:
+                self._moving_rows(run, t, w, f, pos, k + 1)
+            self._transition(run, tr, float(t[k]), tr.index,
+                             lambda q, k=k: q.push(t, w, f, k, k + 1), events, routed=True)
+            pos = k + 1
+        if j > pos:
+            if run.seg is not None:
+                self._rest_rows(run, t, w, f, pos, j, base + (pos - p), events)
+            else:
+                self._moving_rows(run, t, w, f, pos, j)
+
+    def _transition(self, run: _Run, tr: Transition, tk: float, idx: int, push_current, events,
+                    routed: bool = False) -> None:
+        """Act on a detector decision at the sample with time tk and run index idx.
+
+        ``push_current(queue)`` puts that sample into a _Rows; ``routed``: it is already in
+        run.recent (array path).
+        """
+        if tr.kind == "motion":
+            self._counters.motion_events += 1
+            events.append(MotionStarted(tk))
+            self._set_state("moving", tk, events)
+            if run.seg is not None:
+                self._close(run, "motion", tk, events)
+            run.recent = _Rows(first=idx)
+            push_current(run.recent)
+            return
+        if not routed:
+            push_current(run.recent)
+        if tr.kind == "moving":
+            self._set_state("moving", tk, events)
+            return
+        # rest acquired: the rest began at onset; use rows from onset + trim on
+        recent = run.recent
+        onset_t = recent.time_at(max(tr.onset_index, recent.first))
+        stats = SegmentStats(run.taper, run.block, sample_period_s=run.period_s,
+                             max_blocks=self.settings.batch_max_blocks)
+        seg = _Segment(stats, tr.onset_index + run.trim, onset_t)
+        run.seg = seg
+        run.recent = _Rows()
+        self._set_state("collecting", tk, events)
+        if recent.first < seg.first_used:
+            recent.drop(seg.first_used - recent.first)
+        if recent.size:
+            r0 = recent.first
+            tt, ww, ff = recent.pop(recent.size)
+            self._rest_rows(run, tt, ww, ff, 0, tt.shape[0], r0, events)
+
+    def _moving_rows(self, run: _Run, t, w, f, lo: int, hi: int) -> None:
+        rec = run.recent
+        rec.push(t, w, f, lo, hi)
+        if rec.size > 2 * run.hold + 64:
+            rec.drop(rec.size - run.hold)
+
+    def _rest_rows(self, run: _Run, t, w, f, lo: int, hi: int, r0: int, events) -> None:
+        """Rows lo..hi-1 (run indices from r0) belong to the open rest."""
+        seg = run.seg
+        if r0 < seg.first_used:
+            skip = min(hi - lo, seg.first_used - r0)
+            lo += skip
+            r0 += skip
+        if lo >= hi:
+            if hi > 0:
+                seg.last_t = float(t[hi - 1])
+            return
+        if seg.n_rest == 0:
+            seg.base_thr = float(t[lo]) + self.settings.min_rest_s
+            seg.next_thr = seg.base_thr
+        first_rest = seg.n_rest
+        seg.fifo.push(t, w, f, lo, hi)
+        seg.n_rest += hi - lo
+        seg.last_t = float(t[hi - 1])
+        if seg.armed is None:
+            if hi - lo == 1:
+                if t[lo] >= seg.next_thr:
+                    seg.armed, seg.armed_t = first_rest, float(t[lo])
+            else:
+                k = int(np.searchsorted(t[lo:hi], seg.next_thr, side="left"))
+                if k < hi - lo:
+                    seg.armed, seg.armed_t = first_rest + k, float(t[lo + k])
+        trim = run.trim
+        while seg.armed is not None and seg.armed + trim + 1 <= seg.n_rest:
+            self._fire(run, seg, events)
+        if seg.n_rest - trim - seg.transferred >= LAZY_TRANSFER_ROWS:
+            self._transfer(seg, seg.n_rest - trim)
+
+    def _transfer(self, seg: _Segment, upto: int) -> None:
+        k = upto - seg.transferred
+        if k <= 0:
+            return
+        tt, ww, ff = seg.fifo.pop(k)
+        seg.stats.add(tt, ww, ff)
+        seg.transferred = upto
+        self._counters.samples_used += k
+
+    def _fire(self, run: _Run, seg: _Segment, events) -> None:
+        """The armed row is now older than the trim: emit an interim fix as of that row."""
+        armed = seg.armed
+        t_now = seg.fifo.time_at(armed + run.trim)  # the newest row: the one that committed it
+        self._transfer(seg, armed + 1)
+        self._emit_fix(run, seg, False, events)
+        if self._state != "fixed":
+            self._set_state("fixed", t_now, events)
+        interval = self.settings.update_interval_s
+        if math.isinf(interval):
+            seg.next_thr = math.inf
+        else:
+            k = math.floor((seg.armed_t - seg.base_thr) / interval) + 1
+            seg.next_thr = seg.base_thr + k * interval
+            while seg.next_thr <= seg.armed_t:  # round-off guard
+                k += 1
+                seg.next_thr = seg.base_thr + k * interval
+        seg.armed = None
+        if seg.fifo.size:
+            ts = seg.fifo.times()
+            j = int(np.searchsorted(ts, seg.next_thr, side="left"))
+            if j < ts.shape[0]:
+                seg.armed, seg.armed_t = seg.transferred + j, float(ts[j])
+
+    def _emit_fix(self, run: _Run, seg: _Segment, final: bool, events) -> None:
+        summary = seg.stats.summary()
+        facts = StreamFacts(self._stream[0], run.rate_hz, self._stream[1], self._stream[2],
+                            self._note)
+        fix = estimate_fix(summary, self.settings, facts)
+        seg.fixes += 1
+        self._counters.fixes += 1
+        self.last_fix = fix
+        events.append(FixUpdate(fix, final))
+
+    def _close(self, run: _Run, cause: str, end_t: float, events) -> None:
+        seg = run.seg
+        run.seg = None
+        self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
+        stats = seg.stats
+        if stats.n >= 2 and stats.t_last_s - stats.t_first_s >= self.settings.min_rest_s:
+            self._emit_fix(run, seg, True, events)
+        self._counters.segments += 1
+        events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n,
+                                   cause))
+
+    def _set_state(self, state: str, t_s: float, events) -> None:
+        if state != self._state:
+            self._state = state
+            events.append(StateChanged(state, t_s))

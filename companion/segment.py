@@ -1,0 +1,213 @@
+"""Running statistics of one stationary segment in O(1) memory: tapered means and their covariance.
+
+The mean gyro and specific-force vectors use a Tukey (cosine-edged) window so that vibration does
+not leak in at either end; their covariance comes from batch means over Hann-tapered blocks.
+
+Mean. Sample k of n gets the weight w_k = c(k) c(n - 1 - k), c(j) = (1 - cos(pi (j + 1/2) / L)) / 2
+for j < L and 1 beyond (a Tukey window, Harris, Proc. IEEE 66(1) 1978, sec. V; its side lobes fall
+as 1/f^3, a plain mean's as 1/f). The rising taper is known when a sample arrives; the falling one
+applies to the newest L samples only, which are kept in a buffer, so the mean "as of now" is exact
+for any n without storing the segment.
+
+Covariance of the mean (batch means; e.g. Flyvbjerg & Petersen, J. Chem. Phys. 91, 461 (1989)).
+Humps: Hann windows h of 2H samples every H samples (H = ``block_len``); with 50 % overlap they sum
+to exactly 1 (constant overlap-add, Harris 1978 sec. V), so g consecutive humps form one block
+whose weights u are a Tukey window: 1 inside, Hann half-ramps of H samples at both ends. Its mean
+keeps vibration out (smooth ends) and weighs the interior uniformly, so the block means scatter as
+the plain means of blocks of g H samples would, for white and for correlated noise alike. For
+white noise of per-sample covariance S a block mean has covariance S sum(u^2) / sum(u)^2 with
+sum(u) = g H and sum(u^2) = (g - 1/4) H; the scatter C of K block means therefore gives the
+white-equivalent (long-run) covariance S_eff = C sum(u)^2 / sum(u^2), and the Tukey mean of the
+segment has cov = S_eff sum(w^2) / sum(w)^2. Neighbouring blocks share one half-ramp (correlation
+1/(8 g - 2) for white noise), which biases the scatter low by about 2 rho / K: negligible.
+Assumption: the noise is stationary over the segment with correlation times below a block;
+error slower than that (bias drift over the whole segment) is indistinguishable from a constant
+bias and belongs to the residual-bias term of the estimator. When ``max_blocks`` blocks exist,
+neighbours merge in pairs (g doubles): memory stays bounded and blocks grow with the segment.
+With fewer than ``min_blocks`` blocks the white-noise formula with the per-sample variance is used
+instead (vibration inflates it: conservative).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+
+def rising_taper(length: int) -> np.ndarray:
+    """The cosine edge c(j) = (1 - cos(pi (j + 1/2) / L)) / 2, j = 0..L-1 (sums to L/2)."""
+    j = np.arange(length, dtype=np.float64)
+    return 0.5 * (1.0 - np.cos(np.pi * (j + 0.5) / length)) if length > 0 else j
+
+
+def hann(length: int) -> np.ndarray:
+    """Hann window h_i = (1 - cos(2 pi (i + 1/2) / b)) / 2 on b samples (no zeros).
+
+    For even b, h_i + h_(i + b/2) = 1: humps overlapping by half sum to one.
+    """
+    i = np.arange(length, dtype=np.float64)
+    return 0.5 * (1.0 - np.cos(2.0 * np.pi * (i + 0.5) / length))
+
+
+class SegmentSummary(NamedTuple):
+    """The segment as of its last added sample. SI units; covariances are of the means."""
+
+    omega_b_rad_s: np.ndarray  # (3,) tapered mean gyro
+    f_b_m_s2: np.ndarray  # (3,) tapered mean specific force
+    cov_omega_rad2_s2: np.ndarray  # (3, 3) from the data only (noise), no bias
+    cov_f_m2_s4: np.ndarray  # (3, 3)
+    t_start_s: float  # first and last sample used, IMU clock
+    t_end_s: float
+    samples: int
+    blocks: int  # block means behind the covariance (0: white-noise fallback)
+    block_s: float  # their length, s (0 with the fallback)
+    noise_model: str  # "batch means" or "white (short segment)"
+    variance_factor: float  # sum(w^2) / sum(w)^2 of the Tukey weights (1/n for a plain mean)
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_end_s - self.t_start_s
+
+
+class SegmentStats:
+    """Accumulates one rest segment; :meth:`add` any number of samples, :meth:`summary` any time.
+
+    ``taper_len`` L and ``block_len`` H (the hop between humps) are in samples. Results depend only
+    on the samples, never on how they were split across :meth:`add` calls (work is done in whole
+    hops of H samples).
+    """
+
+    def __init__(self, taper_len: int, block_len: int, *, sample_period_s: float,
+                 max_blocks: int = 64, min_blocks: int = 8):
+        if taper_len < 0 or block_len < 2:
+            raise ValueError(f"need taper_len >= 0 and block_len >= 2, got {taper_len}, "
+                             f"{block_len}")
+        if max_blocks < 4 or max_blocks % 2:
+            raise ValueError(f"max_blocks must be even and >= 4, got {max_blocks}")
+        if not 2 <= min_blocks <= max_blocks // 2:
+            raise ValueError(f"min_blocks must be in [2, max_blocks/2], got {min_blocks}")
+        self.taper_len, self.block_len = taper_len, block_len
+        self.sample_period_s = sample_period_s
+        self.max_blocks, self.min_blocks = max_blocks, min_blocks
+        self._taper = rising_taper(taper_len)
+        hump = hann(2 * block_len)
+        self._rise_w, self._fall_w = hump[:block_len], hump[block_len:]
+        self._hump_sum = float(hump.sum())  # = H
+        self._ramp_sq = float((self._rise_w**2).sum())  # sum of h^2 over one half-ramp
+        self.n = 0
+        self.t_first_s = math.nan
+        self.t_last_s = math.nan
+        self._ref = np.zeros(6)  # first sample: keeps sums small (numerical conditioning)
+        self._buf = np.empty((0, 6))  # samples from self._folded * b to n - 1, minus _ref
+        self._done = 0  # base blocks whose Hann mean is in the batch means
+        self._folded = 0  # base blocks whose Tukey-weighted sum is in _sum
+        self._sum = np.zeros(6)
+        self._w1 = 0.0
+        self._w2 = 0.0
+        self._complete: list[np.ndarray] = []  # block means (each of g humps)
+        self._rise_pending: np.ndarray | None = None  # rising half of the newest hump
+        self._open_sum = np.zeros(6)
+        self._open_count = 0
+        self._group = 1
+        self._raw_var_sum = np.zeros(6)  # per-sample variance inside hops (fallback)
+
+    def add(self, t_s: np.ndarray, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray) -> None:
+        t = np.asarray(t_s, dtype=np.float64)
+        x = np.concatenate([np.asarray(omega_b_rad_s, dtype=np.float64),
+                            np.asarray(f_b_m_s2, dtype=np.float64)], axis=1)
+        if x.shape != (t.shape[0], 6):
+            raise ValueError(f"need t (n,), omega (n, 3), f (n, 3); got {t.shape}, {x.shape}")
+        if t.shape[0] == 0:
+            return
+        if self.n == 0:
+            self._ref = x[0].copy()
+            self.t_first_s = float(t[0])
+        self.t_last_s = float(t[-1])
+        self._buf = np.concatenate([self._buf, x - self._ref])
+        self.n += t.shape[0]
+        b, start = self.block_len, self._folded * self.block_len
+        while (self._done + 1) * b <= self.n:
+            lo = self._done * b - start
+            self._base_block(self._buf[lo:lo + b])
+            self._done += 1
+        while self._folded < self._done and (self._folded + 1) * b <= self.n - self.taper_len:
+            lo = self._folded * b - start
+            k = np.arange(self._folded * b, (self._folded + 1) * b)
+            w = self._rise(k)
+            self._sum = self._sum + (w[:, None] * self._buf[lo:lo + b]).sum(axis=0)
+            self._w1 += float(w.sum())
+            self._w2 += float((w * w).sum())
+            self._folded += 1
+        cut = self._folded * b - start
+        if cut:
+            self._buf = self._buf[cut:].copy()
+
+    def _rise(self, k: np.ndarray) -> np.ndarray:
+        w = np.ones(k.shape[0])
+        early = k < self.taper_len
+        w[early] = self._taper[k[early]]
+        return w
+
+    def _base_block(self, x: np.ndarray) -> None:
+        """One hop of H samples: falling half of the previous hump, rising half of the next."""
+        self._raw_var_sum = self._raw_var_sum + x.var(axis=0)
+        rise = (self._rise_w[:, None] * x).sum(axis=0)
+        if self._rise_pending is not None:
+            hump = self._rise_pending + (self._fall_w[:, None] * x).sum(axis=0)
+            self._open_sum = self._open_sum + hump
+            self._open_count += 1
+            if self._open_count == self._group:
+                self._complete.append(self._open_sum / (self._group * self._hump_sum))
+                self._open_sum = np.zeros(6)
+                self._open_count = 0
+                if len(self._complete) >= self.max_blocks:
+                    c = self._complete
+                    self._complete = [0.5 * (c[i] + c[i + 1]) for i in range(0, len(c), 2)]
+                    self._group *= 2
+        self._rise_pending = rise
+
+    def summary(self) -> SegmentSummary:
+        """Means and their covariance as of the newest sample; ValueError when empty."""
+        if self.n == 0:
+            raise ValueError("segment is empty: no samples were added")
+        start = self._folded * self.block_len
+        k = np.arange(start, self.n)
+        w = self._rise(k) * self._rise(self.n - 1 - k)  # falling taper on the newest L samples
+        total = self._sum + (w[:, None] * self._buf).sum(axis=0)
+        w1 = self._w1 + float(w.sum())
+        w2 = self._w2 + float((w * w).sum())
+        mean = self._ref + total / w1
+        factor = w2 / (w1 * w1)
+        nblk = len(self._complete)
+        if nblk >= self.min_blocks:
+            means = np.asarray(self._complete)
+            d = means - means.mean(axis=0)
+            scatter = (d[:, :, None] * d[:, None, :]).sum(axis=0) / (nblk - 1)
+            g, h = self._group, self.block_len
+            u1 = g * self._hump_sum  # block weights: sum u and sum u^2 (module docstring)
+            u2 = (g - 1) * h + 2.0 * self._ramp_sq
+            cov = scatter * (u1 * u1 / u2) * factor
+            model, blocks = "batch means", nblk
+            block_s = g * h * self.sample_period_s
+        else:
+            if self._done:
+                per_sample = self._raw_var_sum / self._done
+            else:
+                per_sample = self._buf.var(axis=0) if self._buf.shape[0] > 1 else np.full(6, np.inf)
+            cov = np.diag(per_sample) * factor
+            model, blocks, block_s = "white (short segment)", 0, 0.0
+        return SegmentSummary(
+            omega_b_rad_s=mean[:3].copy(),
+            f_b_m_s2=mean[3:].copy(),
+            cov_omega_rad2_s2=cov[:3, :3].copy(),
+            cov_f_m2_s4=cov[3:, 3:].copy(),
+            t_start_s=self.t_first_s,
+            t_end_s=self.t_last_s,
+            samples=self.n,
+            blocks=blocks,
+            block_s=block_s,
+            noise_model=model,
+            variance_factor=factor,
+        )

@@ -1,0 +1,274 @@
+"""The pipeline end to end on simulated truth: segments, fixes, timing, hygiene, batch-split invariance."""
+
+import math
+
+import numpy as np
+import pytest
+from geographiclib.geodesic import Geodesic
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from companion.nav import Landmark
+from companion.pipeline import (
+    FixUpdate,
+    ImuBatch,
+    MotionStarted,
+    Pipeline,
+    PipelineSettings,
+    SegmentEnded,
+    StateChanged,
+)
+from sitl_replay.grades import gm_sigma_from_bias_instability, grade
+from sitl_replay.imu import Vibration, simulate
+from sitl_replay.scenario import Scenario
+
+ENGINE = Vibration(37.3, (2.0, 1.5, 2.0), (0.05, 0.03, 0.02))  # engine running all the time
+NAV = dict(gyro_bias_deg_h=0.0034, accel_bias_mg=0.026)  # navigation grade, drift included
+
+
+def sim_of(rate=200.0, seed=1, g="navigation", vibration=ENGINE, **kw):
+    base = dict(lat_deg=45.0, lon_deg=30.0, alt_m=150.0, heading_deg=37.0, roll_deg=1.5,
+                pitch_deg=-2.0, stationary_s=60.0, boot_s=2.0)
+    base.update(kw)
+    return simulate(Scenario(**base), grade(g), rate, seed, vibration=vibration)
+
+
+def run(settings_, t, w, f, cuts=(), message="HIGHRES_IMU", lsb=(0.0, 0.0)):
+    p = Pipeline(settings_)
+    edges = [0, *sorted(set(c for c in cuts if 0 < c < len(t))), len(t)]
+    events = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        events += p.feed(ImuBatch(t[a:b], w[a:b], f[a:b], message=message, gyro_lsb_rad_s=lsb[0],
+                                  accel_lsb_m_s2=lsb[1]))
+    return p, events + p.finish()
+
+
+def of(events, kind):
+    return [e for e in events if isinstance(e, kind)]
+
+
+def canon(events):
+    """Exact, NaN-safe form of an event list (fixes via their JSON dict)."""
+    return [(e.fix.to_dict(), e.final) if isinstance(e, FixUpdate) else repr(e) for e in events]
+
+
+def phase(sim, kind):
+    return next(p for p in sim.phases if p.kind == kind)
+
+
+# ----------------------------------------------------------------------------- input contract
+
+
+def test_imu_batch_checks_and_freezes_its_input():
+    t = np.arange(3.0)
+    b = ImuBatch(t, np.zeros((3, 3)), np.zeros((3, 3)), message="SCALED_IMU2", gyro_lsb_rad_s=1e-3)
+    t[0] = 99.0
+    assert b.t_s[0] == 0.0 and not b.t_s.flags.writeable and len(b) == 3  # copied, read-only
+    assert len(ImuBatch([], [], [])) == 0
+    with pytest.raises(ValueError, match=r"omega_b_rad_s \(N, 3\)"):
+        ImuBatch(t, np.zeros((3, 2)), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="gyro_lsb_rad_s must be finite and >= 0"):
+        ImuBatch(t, np.zeros((3, 3)), np.zeros((3, 3)), gyro_lsb_rad_s=-1.0)
+    with pytest.raises(ValueError, match="message must be a non-empty string"):
+        ImuBatch(t, np.zeros((3, 3)), np.zeros((3, 3)), message="")
+    with pytest.raises(ValueError, match="needs an ImuBatch"):
+        Pipeline().feed((t, t, t))
+
+
+@pytest.mark.parametrize("field, value", [("gyro_bias_deg_h", -1.0), ("max_sigma_m", 0.0),
+                                          ("lat_method", "nope"), ("detector_false_alarm", 0.7),
+                                          ("batch_max_blocks", 17), ("edge_trim_s", math.nan),
+                                          ("update_interval_s", -5.0)])
+def test_settings_name_the_bad_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        PipelineSettings(**{field: value})
+
+
+def test_one_pipeline_per_stream():
+    p = Pipeline()
+    p.feed(ImuBatch(np.arange(2.0), np.zeros((2, 3)), np.zeros((2, 3))))
+    with pytest.raises(ValueError, match="one pipeline per IMU stream: got SCALED_IMU2"):
+        p.feed(ImuBatch(np.arange(2.0) + 5, np.zeros((2, 3)), np.zeros((2, 3)),
+                        message="SCALED_IMU2", gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3))
+
+
+# ----------------------------------------------------------------------------- behaviour
+
+
+@pytest.fixture(scope="module")
+def taxi_rest_drive_off():
+    return sim_of(taxi_s=12.0, taxi_speed_m_s=2.0, drive_off_s=2.0, drive_off_speed_m_s=3.0)
+
+
+def test_taxi_rest_drive_off_segments_and_fix_timing(taxi_rest_drive_off):
+    sim = taxi_rest_drive_off
+    rest, go = phase(sim, "stationary"), phase(sim, "drive_off")
+    cfg = PipelineSettings(min_rest_s=30.0, update_interval_s=5.0, **NAV)
+    p, events = run(cfg, sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2)
+    seg = max(of(events, SegmentEnded), key=lambda e: e.samples_used)
+    assert seg.cause == "motion"
+    assert abs(seg.rest_start_t_s - rest.t_start_s) < 0.6  # braking tail: a few cm/s^2
+    delay = seg.rest_end_t_s - go.t_start_s
+    assert 0.0 < delay < 0.1, delay  # = MotionStarted, engine vibration on
+    assert [e.t_s for e in of(events, MotionStarted) if e.t_s > rest.t_start_s] == [seg.rest_end_t_s]
+    # used samples: edges trimmed by edge_trim_s, never outside the true rest
+    assert rest.t_start_s < seg.used_start_t_s <= seg.rest_start_t_s + 1.0 + 1e-9
+    assert seg.used_end_t_s == pytest.approx(seg.rest_end_t_s - 1.0, abs=0.01)
+    fixes = [e for e in of(events, FixUpdate) if e.fix.t_start_s == seg.used_start_t_s]
+    spans = [e.fix.t_end_s - e.fix.t_start_s for e in fixes]
+    assert [e.final for e in fixes] == [False] * (len(fixes) - 1) + [True]
+    assert spans[0] == pytest.approx(30.0, abs=0.01)  # first fix at min_rest_s of used data
+    np.testing.assert_allclose(np.diff(spans[:-1]), 5.0, atol=0.01)  # then every 5 s of IMU time
+    assert fixes[-1].fix.t_end_s == seg.used_end_t_s
+    states = [(e.state, e.t_s) for e in of(events, StateChanged)]
+    i = states.index(("fixed", pytest.approx(fixes[0].fix.t_end_s + 1.0, abs=0.01)))
+    assert states[i - 1][0] == "collecting" and states[i + 1] == ("moving", seg.rest_end_t_s)
+    assert p.state == "waiting" and p.counters.fixes == len(of(events, FixUpdate))
+
+
+def test_navigation_grade_stream_gives_a_valid_fix_within_its_sigmas():
+    sim = sim_of(rate=50.0, seed=3, vibration=Vibration(37.3, (0.5, 0.5, 1.0), (0.01, 0.01, 0.005)),
+                 stationary_s=600.0, taxi_s=10.0, drive_off_s=2.0)
+    truth = sim.truth["stationary_segments"][0]
+    g = Geodesic.WGS84.Direct(truth["lat_deg"], truth["lon_deg"], 20.0, 15e3)
+    lm = Landmark("mast", math.radians(g["lat2"]), math.radians(g["lon2"]),
+                  math.radians(20.0 - truth["heading_deg"]), math.radians(0.01))
+    g_nav = grade("navigation")
+    cfg = PipelineSettings(
+        landmarks=(lm,), update_interval_s=60.0, alt_m=150.0,
+        gyro_bias_deg_h=math.hypot(g_nav.gyro_bias_deg_h,
+                                   gm_sigma_from_bias_instability(g_nav.gyro_bias_instability_deg_h)),
+        accel_bias_mg=math.hypot(g_nav.accel_bias_mg,
+                                 gm_sigma_from_bias_instability(g_nav.accel_bias_instability_mg)))
+    _, events = run(cfg, sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2, cuts=range(0, 40000, 4096))
+    final = [e.fix for e in of(events, FixUpdate) if e.final and e.fix.samples > 20000]
+    assert len(final) == 1
+    fix = final[0]
+    assert fix.valid, fix.reason
+    assert abs(fix.lat_deg - truth["lat_deg"]) < 4 * fix.sigma_lat_deg
+    assert abs(fix.lon_deg - truth["lon_deg"]) < 4 * fix.sigma_lon_deg
+    assert abs(fix.heading_deg - truth["heading_deg"]) < 4 * fix.sigma_heading_deg
+    assert fix.t_end_s - fix.t_start_s > 590.0
+
+
+def test_consumer_imu_is_never_valid_through_the_pipeline():
+    sim = sim_of(rate=50.0, seed=2, g="consumer", stationary_s=90.0, taxi_s=6.0)
+    truth = sim.truth["stationary_segments"][0]
+    lm = Landmark("mast", math.radians(truth["lat_deg"] + 0.1), math.radians(truth["lon_deg"]),
+                  math.radians(-truth["heading_deg"]), math.radians(0.01))
+    for cfg in (PipelineSettings(landmarks=(lm,)), PipelineSettings(landmarks=(lm,), **NAV)):
+        _, events = run(cfg, sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2)
+        fixes = of(events, FixUpdate)
+        assert fixes and not any(e.fix.valid for e in fixes)
+        assert all("Earth rate" in e.fix.reason for e in fixes)
+
+
+def rest_stream(rate=100.0, duration_s=60.0, seed=0, t0=100.0):
+    """A navigation-grade IMU at rest: exact vectors plus white noise (fast, for hygiene tests)."""
+    rng = np.random.default_rng(seed)
+    n = int(rate * duration_s)
+    t = t0 + np.arange(n) / rate
+    w = np.array([4e-5, 3e-5, -5e-5]) + rng.standard_normal((n, 3)) * 2e-5
+    f = np.array([0.1, -0.2, -9.8]) + rng.standard_normal((n, 3)) * 1e-3
+    return t, w, f
+
+
+def test_nan_samples_are_dropped_and_a_nan_span_ends_the_rest():
+    t, w, f = rest_stream()
+    w[1000, 1] = np.nan  # one bad sample: dropped, the rest goes on
+    f[2000, 2] = np.inf
+    cfg = PipelineSettings(min_rest_s=10.0, update_interval_s=100.0, **NAV)
+    p, events = run(cfg, t, w, f)
+    assert p.counters.samples_nonfinite == 2
+    assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
+    w[3000:3100] = np.nan  # a second of garbage: the rest cannot be assumed across it
+    p, events = run(cfg, t, w, f)
+    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "end of log"]
+    assert p.counters.samples_nonfinite == 102 and p.counters.clock_gaps == 1
+    first = of(events, SegmentEnded)[0]
+    assert first.rest_end_t_s == t[2999]
+    assert [e.final for e in of(events, FixUpdate)][:2] == [False, True]  # its final fix
+
+
+def test_clock_gap_and_backwards_clock_end_the_rest():
+    t, w, f = rest_stream()
+    t = t.copy()
+    t[3000:] += 2.0  # 2 s without samples
+    cfg = PipelineSettings(min_rest_s=10.0, **NAV)
+    p, events = run(cfg, t, w, f)
+    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "end of log"]
+    assert ("waiting", t[3000]) in [(e.state, e.t_s) for e in of(events, StateChanged)]
+    t2 = t.copy()
+    t2[4000:] -= 30.0  # the autopilot rebooted: its clock restarted
+    p, events = run(cfg, t2, w, f)
+    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "clock reset", "end of log"]
+    assert p.counters.clock_resets == 1 and p.counters.clock_gaps == 1
+
+
+def test_repeated_time_stamps_are_dropped():
+    t, w, f = rest_stream(duration_s=20.0)
+    t = np.insert(t, 500, t[499])
+    w, f = np.insert(w, 500, w[499], axis=0), np.insert(f, 500, f[499], axis=0)
+    p, events = run(PipelineSettings(min_rest_s=10.0, **NAV), t, w, f, cuts=[500])
+    assert p.counters.samples_duplicate_time == 1
+    assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
+
+
+def test_saturated_int16_sample_ends_the_rest_on_that_sample():
+    t, w, f = rest_stream(rate=50.0, duration_s=60.0)
+    wq = np.trunc(w / 1e-3) * 1e-3
+    fq = np.trunc(f / 9.80665e-3) * 9.80665e-3
+    wq[2000, 0] = -32.768  # int16 at -32768 mrad/s
+    cfg = PipelineSettings(min_rest_s=10.0, **NAV)
+    p, events = run(cfg, t, wq, fq, message="SCALED_IMU2", lsb=(1e-3, 9.80665e-3))
+    assert of(events, MotionStarted)[0].t_s == t[2000]
+    assert p.counters.samples_forced_motion == 1
+    assert all("SCALED_IMU2 gyro resolution" in e.fix.reason for e in of(events, FixUpdate))
+
+
+def test_short_rest_and_slow_stream():
+    t, w, f = rest_stream(rate=2.0, duration_s=120.0)
+    p, events = run(PipelineSettings(min_rest_s=30.0, **NAV), t, w, f)
+    assert math.isnan(p.rate_hz)  # no run after finish()
+    fixes = of(events, FixUpdate)
+    assert fixes and all("IMU at 2 Hz is too slow (min_rate_hz 10)" in e.fix.reason for e in fixes)
+    t, w, f = rest_stream(duration_s=20.0)
+    _, events = run(PipelineSettings(min_rest_s=30.0, **NAV), t, w, f)
+    assert not of(events, FixUpdate) and len(of(events, SegmentEnded)) == 1
+
+
+def test_memory_is_bounded_over_a_long_rest():
+    p = Pipeline(PipelineSettings(min_rest_s=30.0, update_interval_s=600.0, **NAV))
+    sizes = []
+    for k in range(18):  # 30 min at 100 Hz, 100 s per batch
+        t, w, f = rest_stream(duration_s=100.0, seed=k, t0=100.0 + 100.0 * k)
+        p.feed(ImuBatch(t, w, f))
+        run_ = p._run
+        seg = run_.seg
+        sizes.append((seg.fifo.size, seg.stats._buf.shape[0], len(seg.stats._complete),
+                      len(run_.detector._ring), run_.recent.size))
+    fifo, buf, blocks, ring, recent = (max(s[i] for s in sizes) for i in range(5))
+    assert fifo <= 100 + 512 and buf <= 100 + 3 * 200 + 512 and blocks < 64 and ring <= 240
+    assert recent == 0
+    # nothing grows with the segment: the second half never exceeds the first
+    assert [max(s[i] for s in sizes[9:]) <= max(s[i] for s in sizes[:9]) for i in range(4)] == [True] * 4
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_any_batch_split_gives_identical_events(data, taxi_rest_drive_off):
+    sim = taxi_rest_drive_off
+    n = 9000  # taxi, the rest, a NaN, a clock gap, a backwards clock
+    t, w, f = sim.t_s[:n].copy(), sim.omega_b_rad_s[:n].copy(), sim.f_b_m_s2[:n].copy()
+    w[3500, 0] = np.nan
+    t[6000:] += 1.0
+    t[8000:] -= 500.0
+    cfg = PipelineSettings(min_rest_s=5.0, update_interval_s=1.5, **NAV)
+    _, whole = run(cfg, t, w, f)
+    cuts = data.draw(st.lists(st.integers(1, n - 1), min_size=1, max_size=60))
+    # and stretches of single samples, the live service's batches
+    start = data.draw(st.integers(0, n - 400))
+    cuts = [*cuts, *range(start, start + data.draw(st.integers(1, 400)))]
+    p, split = run(cfg, t, w, f, cuts=cuts)
+    assert canon(split) == canon(whole)
+    assert len(of(whole, FixUpdate)) >= 5 and p.counters.samples_nonfinite == 1

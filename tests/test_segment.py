@@ -1,0 +1,179 @@
+"""Segment statistics: the Tukey mean against its closed form, vibration leakage, batch-means calibration."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.nav.constants import EARTH_RATE_RAD_S
+from companion.segment import SegmentStats, hann, rising_taper
+from sitl_replay.imu import gauss_markov
+
+
+def tukey_weights(n: int, taper: int) -> np.ndarray:
+    """The full weight vector written out independently: cosine edges of `taper` samples."""
+    j = np.arange(n)
+    edge = lambda k: np.where(k < taper, 0.5 * (1 - np.cos(np.pi * (k + 0.5) / max(taper, 1))), 1.0)  # noqa: E731
+    return edge(j) * edge(n - 1 - j)
+
+
+def feed(stats: SegmentStats, t, x, cuts=()) -> None:
+    edges = [0, *sorted(c for c in cuts if 0 < c < len(t)), len(t)]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        stats.add(t[a:b], x[a:b, :3], x[a:b, 3:])
+
+
+def test_windows_are_what_the_docstrings_say():
+    assert rising_taper(8).sum() == pytest.approx(4.0)  # sums to L/2
+    h = hann(20)
+    np.testing.assert_allclose(h[:10] + h[10:], 1.0, rtol=0, atol=1e-15)  # humps overlap-add to 1
+    assert h.sum() == pytest.approx(10.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(2, 700),
+    taper=st.integers(0, 120),
+    block=st.integers(2, 60),
+    cuts=st.lists(st.integers(1, 699), max_size=8),
+    seed=st.integers(0, 2**16),
+)
+def test_tukey_mean_matches_closed_form_for_any_split(n, taper, block, cuts, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    x = rng.standard_normal((n, 6)) * [1e-5, 2e-5, 3e-5, 0.01, 0.02, 0.03] + [7e-5, 0, -5e-5, 0.1, 0.2, -9.8]
+    whole = SegmentStats(taper, block, sample_period_s=0.01, max_blocks=16, min_blocks=4)
+    feed(whole, t, x)
+    split = SegmentStats(taper, block, sample_period_s=0.01, max_blocks=16, min_blocks=4)
+    feed(split, t, x, cuts)
+    a, b = whole.summary(), split.summary()
+    w = tukey_weights(n, taper)
+    expected = (w[:, None] * x).sum(axis=0) / w.sum()
+    np.testing.assert_allclose(
+        np.concatenate([a.omega_b_rad_s, a.f_b_m_s2]), expected, rtol=1e-12, atol=1e-18
+    )
+    assert a.variance_factor == pytest.approx((w**2).sum() / w.sum() ** 2, rel=1e-12)
+    # identical, not merely close, whatever the split
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa, fb)
+    assert (a.t_start_s, a.t_end_s, a.samples) == (t[0], t[-1], n)
+
+
+def test_vibration_does_not_leak_into_the_tapered_mean():
+    """0.05 rad/s at 37.3 Hz and 2 m/s^2 at 50 Hz, windows of non-integer periods, random phases."""
+    rate = 1000.0
+    rng = np.random.default_rng(7)
+    tukey_leak, plain_leak = [], []
+    for _ in range(12):
+        n = int(rng.uniform(30.0, 60.0) * rate)
+        n += 7 if (n / rate * 50.0) % 1 == 0 or (n / rate * 37.3) % 1 == 0 else 0
+        t = np.arange(n) / rate
+        ph = rng.uniform(0, 2 * np.pi, 6)
+        w = 0.05 * np.sin(2 * np.pi * 37.3 * t[:, None] + ph[:3])
+        f = 2.0 * np.sin(2 * np.pi * 50.0 * t[:, None] + ph[3:])
+        assert (n / rate * 37.3) % 1 != 0 and (n / rate * 50.0) % 1 != 0
+        stats = SegmentStats(round(rate), round(2 * rate), sample_period_s=1 / rate)
+        stats.add(t, w, f)
+        s = stats.summary()
+        tukey_leak.append(np.abs(s.omega_b_rad_s).max() / EARTH_RATE_RAD_S)
+        plain_leak.append(np.abs(w.mean(axis=0)).max() / EARTH_RATE_RAD_S)
+        assert np.abs(s.f_b_m_s2).max() < 1e-6  # 0.1 ug: far below a navigation accelerometer
+    assert max(tukey_leak) < 1e-3
+    assert np.median(plain_leak) > 1e-2  # the plain mean leaks percents of the Earth rate
+    assert np.median(plain_leak) > 100 * max(tukey_leak)
+
+
+def _calibration(
+    gm_sigma: float, gm_tau_s: float, seeds: int = 150, rate: float = 10.0, duration_s: float = 240.0
+) -> tuple[float, float]:
+    """(reported sigma / scatter of the means, the same for a white-noise estimator)."""
+    n = int(duration_s * rate)
+    t = np.arange(n) / rate
+    a = math.exp(-1.0 / (rate * gm_tau_s))
+    means, reported, naive = [], [], []
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        x = rng.standard_normal((n, 6))
+        if gm_sigma:
+            innov = rng.standard_normal((n, 6)) * gm_sigma * math.sqrt(1 - a * a)
+            x += gauss_markov(innov, np.full(6, a), rng.standard_normal(6) * gm_sigma)
+        stats = SegmentStats(round(rate), round(2 * rate), sample_period_s=1 / rate)
+        stats.add(t, x[:, :3], x[:, 3:])
+        s = stats.summary()
+        assert s.noise_model == "batch means" and s.blocks >= 32  # merged at least once
+        means.append(np.concatenate([s.omega_b_rad_s, s.f_b_m_s2]))
+        reported.append(np.concatenate([np.diag(s.cov_omega_rad2_s2), np.diag(s.cov_f_m2_s4)]))
+        naive.append(x.var(axis=0) * s.variance_factor)
+    scatter = np.std(np.asarray(means), axis=0, ddof=1)  # truth: 6 x seeds independent means
+    ratio = math.sqrt(np.mean(np.asarray(reported) / scatter**2))
+    naive_ratio = math.sqrt(np.mean(np.asarray(naive) / scatter**2))
+    return ratio, naive_ratio
+
+
+def test_batch_means_sigma_is_calibrated_for_white_noise():
+    ratio, naive = _calibration(0.0, 1.0)
+    assert ratio == pytest.approx(1.0, abs=0.15)
+    assert naive == pytest.approx(1.0, abs=0.15)  # white noise: the simple formula is right too
+
+
+@pytest.mark.parametrize("gm_sigma, gm_tau_s", [(1.0, 0.5), (2.0, 1.0)])
+def test_batch_means_sigma_is_calibrated_for_gauss_markov_noise(gm_sigma, gm_tau_s):
+    """Correlation times up to a quarter of a block (here 4 s): the documented assumption."""
+    ratio, naive = _calibration(gm_sigma, gm_tau_s)
+    assert ratio == pytest.approx(1.0, abs=0.15)
+    assert naive < 0.6  # ignoring the correlation would claim far too small an uncertainty
+
+
+def test_vibration_does_not_inflate_the_reported_sigma():
+    rate, n = 200.0, 24000
+    rng = np.random.default_rng(3)
+    t = np.arange(n) / rate
+    noise = rng.standard_normal((n, 6)) * 1e-3
+    vib = np.sin(2 * np.pi * 37.3 * t[:, None] + rng.uniform(0, 6, 6)) * 0.05
+    sigmas = []
+    for x in (noise, noise + vib):
+        stats = SegmentStats(round(rate), round(2 * rate), sample_period_s=1 / rate)
+        stats.add(t, x[:, :3], x[:, 3:])
+        sigmas.append(np.sqrt(np.diag(stats.summary().cov_omega_rad2_s2)))
+    # a vibration 50x the noise changes the sigma by well under its own estimation scatter
+    np.testing.assert_allclose(sigmas[1], sigmas[0], rtol=0.1)
+
+
+def test_memory_stays_bounded_over_a_long_segment():
+    rate = 100.0
+    stats = SegmentStats(100, 200, sample_period_s=0.01, max_blocks=16, min_blocks=4)
+    rng = np.random.default_rng(0)
+    sizes = []
+    for k in range(400):  # 400 * 1000 samples = 67 min at 100 Hz
+        t = (k * 1000 + np.arange(1000)) / rate
+        x = rng.standard_normal((1000, 6))
+        stats.add(t, x[:, :3], x[:, 3:])
+        sizes.append((stats._buf.shape[0], len(stats._complete)))
+    assert max(b for b, _ in sizes) <= 100 + 2 * 200 + 1000
+    assert max(c for _, c in sizes) < 16
+    s = stats.summary()
+    assert s.samples == 400_000 and s.block_s > 100.0  # blocks grew with the segment
+
+
+def test_short_segment_uses_the_conservative_white_formula():
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((300, 6))
+    stats = SegmentStats(10, 100, sample_period_s=0.01)
+    stats.add(np.arange(300) * 0.01, x[:, :3], x[:, 3:])
+    s = stats.summary()
+    assert s.noise_model == "white (short segment)" and s.blocks == 0
+    expected = x.reshape(3, 100, 6).var(axis=1).mean(axis=0)[:3] * s.variance_factor
+    np.testing.assert_allclose(np.diag(s.cov_omega_rad2_s2), expected, rtol=1e-12)
+
+
+def test_bad_input_is_a_clear_error():
+    with pytest.raises(ValueError, match="empty"):
+        SegmentStats(10, 10, sample_period_s=0.01).summary()
+    with pytest.raises(ValueError, match="block_len"):
+        SegmentStats(10, 1, sample_period_s=0.01)
+    with pytest.raises(ValueError, match="max_blocks"):
+        SegmentStats(10, 10, sample_period_s=0.01, max_blocks=7)
+    with pytest.raises(ValueError, match=r"omega \(n, 3\)"):
+        SegmentStats(10, 10, sample_period_s=0.01).add(np.zeros(3), np.zeros((3, 2)), np.zeros((3, 3)))

@@ -1,0 +1,243 @@
+"""Stationarity detection: exact building blocks, split invariance, and decisions on simulated truth."""
+
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.stationarity import (
+    ACCEL_QUANTUM_M_S2,
+    GYRO_QUANTUM_RAD_S,
+    DetectorConfig,
+    LowPass,
+    StationarityDetector,
+    block_moments,
+    chi2_isf,
+    chi2_sf,
+    quantize,
+    trapezoid_weights,
+)
+from sitl_replay.grades import grade
+from sitl_replay.imu import Vibration, simulate
+from sitl_replay.scenario import Scenario
+
+
+def detector(rate_hz: float, **kw) -> StationarityDetector:
+    args = dict(window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0, reference_s=60.0,
+                false_alarm=1e-9, max_rate_deg_s=5.0, max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
+    args.update(kw)
+    return StationarityDetector(DetectorConfig.for_rate(rate_hz, **args))
+
+
+def run_steps(det: StationarityDetector, w: np.ndarray, f: np.ndarray) -> list:
+    out = []
+    for wi, fi in zip(w.tolist(), f.tolist(), strict=True):
+        tr = det.step(*wi, *fi)
+        if tr is not None:
+            out.append(tr)
+    return out
+
+
+# ----------------------------------------------------------------------------- building blocks
+
+
+@pytest.mark.parametrize("dof, p, x", [(1, 0.05, 3.841459), (6, 0.05, 12.591587),
+                                       (6, 0.001, 22.457744), (18, 0.05, 28.869299),
+                                       (18, 0.001, 42.312396), (3, 0.5, 2.365974)])
+def test_chi_square_quantiles_match_the_tables(dof, p, x):
+    assert chi2_isf(p, dof) == pytest.approx(x, rel=1e-6)
+    assert chi2_sf(x, dof) == pytest.approx(p, rel=1e-5)
+
+
+def test_chi_square_tail_has_the_closed_form_of_even_dof():
+    for x in (1.0, 30.0, 80.0):  # dof 6: exp(-x/2) (1 + x/2 + x^2/8)
+        assert chi2_sf(x, 6) == pytest.approx(math.exp(-x / 2) * (1 + x / 2 + x * x / 8), rel=1e-12)
+    with pytest.raises(ValueError, match="probability"):
+        chi2_isf(0.0, 6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 12), n=st.integers(1, 200), cuts=st.lists(st.integers(1, 199), max_size=6),
+       seed=st.integers(0, 2**16))
+def test_lowpass_is_the_exact_trapezoid_for_any_split(m, n, cuts, seed):
+    rng = np.random.default_rng(seed)
+    v = rng.integers(-(2**38), 2**38, size=(6, n))
+    # truth: direct convolution with the taps, in exact Python integers
+    taps = [int(x) for x in trapezoid_weights(m)]
+    rows = v.tolist()
+    truth = [[sum(taps[j] * row[k - j] for j in range(len(taps)) if k - j >= 0) for k in range(n)]
+             for row in rows]
+    lp = LowPass(m)
+    out, edges = [], [0, *sorted(c for c in cuts if c < n), n]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b - a == 1:
+            out.append(np.array(lp.step(*v[:, a].tolist()), dtype=np.int64)[:, None])
+        else:
+            out.append(lp.run(v[:, a:b]))
+    assert np.concatenate(out, axis=1).tolist() == truth
+
+
+def test_quantize_truncates_like_int_and_flags_saturation():
+    w = np.array([[1e-5, -1e-5, 3.3], [32.767, 0.0, 0.0], [100.0, 0.0, 0.0]])
+    f = np.array([[0.1, -0.2, -9.8], [0.0, 0.0, -9.8], [0.0, 0.0, -9.8]])
+    v, forced = quantize(w, f, gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3)
+    assert v[:, 0].tolist() == [int(x / GYRO_QUANTUM_RAD_S) for x in w[0]] + \
+        [int(x / ACCEL_QUANTUM_M_S2) for x in f[0]]
+    assert forced.tolist() == [False, True, True]  # 32767 LSB: int16 saturated; 100 rad/s: clipped
+    _, forced_float = quantize(w, f)
+    assert forced_float.tolist() == [False, False, True]  # float fields do not saturate at 32767
+
+
+@settings(max_examples=60, deadline=None)
+@given(b=st.integers(4, 2048), scale=st.sampled_from([1, 1000, 2**30, 2**45]),
+       offset=st.integers(-(2**58), 2**58), seed=st.integers(0, 2**16))
+def test_block_moments_match_exact_rational_arithmetic(b, scale, offset, seed):
+    rng = np.random.default_rng(seed)
+    y = (rng.standard_normal((6, b)) * scale).astype(np.int64) + offset
+    means, variances, detrended = block_moments(y)
+    k = [Fraction(i) for i in range(b)]
+    k_mean = sum(k) / b
+    for c, row in enumerate(y.tolist()):
+        mean = Fraction(sum(row), b)
+        var = sum((Fraction(x) - mean) ** 2 for x in row) / b
+        sxy = sum((ki - k_mean) * (x - mean) for ki, x in zip(k, row, strict=True))
+        sxx = sum((ki - k_mean) ** 2 for ki in k)
+        resid = var - sxy * sxy / sxx / b  # least-squares line: RSS / b
+        span = max(row) - min(row)
+        tol = Fraction(span * span, 2**18) + 1
+        assert abs(Fraction(means[c]) - mean) <= Fraction(span, 2**19) + abs(mean) * Fraction(1, 2**52)
+        assert abs(Fraction(variances[c]) - var) <= tol
+        assert abs(Fraction(detrended[c]) - resid) <= tol
+
+
+def test_configuration_in_samples():
+    cfg = DetectorConfig.for_rate(200.0, window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0,
+                                  reference_s=60.0, false_alarm=1e-9, max_rate_deg_s=5.0,
+                                  max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
+    assert (cfg.half_window, cfg.block_len, cfg.settle_blocks, cfg.trim_blocks,
+            cfg.reference_blocks) == (10, 50, 4, 4, 240)
+    slow = DetectorConfig.for_rate(2.0, window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0,
+                                   reference_s=60.0, false_alarm=1e-9, max_rate_deg_s=5.0,
+                                   max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
+    assert (slow.half_window, slow.block_len, slow.settle_blocks) == (1, 4, 2)  # still works at 2 Hz
+    with pytest.raises(ValueError, match="rate_hz"):
+        DetectorConfig.for_rate(0.0, window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0,
+                                reference_s=60.0, false_alarm=1e-9, max_rate_deg_s=5.0,
+                                max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
+
+
+# ----------------------------------------------------------------------------- decisions
+
+
+def scenario(**kw) -> Scenario:
+    base = dict(lat_deg=45.0, lon_deg=30.0, alt_m=150.0, heading_deg=37.0, roll_deg=1.5,
+                pitch_deg=-2.0, stationary_s=60.0, boot_s=2.0)
+    base.update(kw)
+    return Scenario(**base)
+
+
+ENGINE = Vibration(37.3, (2.0, 1.5, 2.0), (0.05, 0.03, 0.02))  # strong: 2 m/s^2, 0.05 rad/s
+
+
+@pytest.fixture(scope="module")
+def taxi_rest_drive_off():
+    scn = scenario(stationary_s=60.0, taxi_s=12.0, taxi_speed_m_s=2.0, drive_off_s=2.0,
+                   drive_off_speed_m_s=3.0)
+    return simulate(scn, grade("navigation"), 200.0, 5, vibration=ENGINE)
+
+
+def phase(sim, kind):
+    return next(p for p in sim.phases if p.kind == kind)
+
+
+def test_taxi_rest_drive_off_with_the_engine_running(taxi_rest_drive_off):
+    sim = taxi_rest_drive_off
+    rest, go = phase(sim, "stationary"), phase(sim, "drive_off")
+    det = detector(sim.rate_hz)
+    trs = det.process(sim.omega_b_rad_s, sim.f_b_m_s2)
+    t = sim.t_s
+    inside = [tr for tr in trs if rest.t_start_s - 1.0 <= t[tr.index] <= go.t_start_s + 0.5]
+    kinds = [tr.kind for tr in inside]
+    assert kinds == ["rest", "motion"], [(tr.kind, t[tr.index]) for tr in trs]
+    acquired, moved = inside
+    # the rest began when the braking ended (its tail is a few cm/s^2: a fraction of a second)
+    assert abs(t[acquired.onset_index] - rest.t_start_s) < 0.6
+    assert t[acquired.index] - rest.t_start_s < 2.0  # declared after ~settle_s of quiet data
+    delay = t[moved.index] - go.t_start_s
+    assert 0.0 < delay < 0.1, delay  # first moving sample: 2 m/s^2 of vibration hides less
+
+
+def test_per_sample_path_decides_exactly_like_the_array_path(taxi_rest_drive_off):
+    sim = taxi_rest_drive_off
+    w, f = sim.omega_b_rad_s[:6000], sim.f_b_m_s2[:6000]
+    whole = detector(sim.rate_hz).process(w, f)
+    det = detector(sim.rate_hz)
+    rng = np.random.default_rng(2)
+    mixed, i = [], 0
+    while i < w.shape[0]:
+        k = int(rng.choice([1, 1, 3, 50, 377]))
+        if k == 1:
+            tr = det.step(*w[i].tolist(), *f[i].tolist())
+            mixed += [tr] if tr is not None else []
+        else:
+            mixed += det.process(w[i:i + k], f[i:i + k])
+        i += k
+    assert mixed == whole and len(whole) >= 3
+    assert run_steps(detector(sim.rate_hz), w, f) == whole
+
+
+@pytest.mark.parametrize("name", ["consumer", "industrial", "tactical", "navigation"])
+def test_no_false_motion_over_a_long_rest(name):
+    """15 min at rest with the engine running, every grade's own noise, drift and bias."""
+    scn = scenario(stationary_s=900.0)
+    sim = simulate(scn, grade(name), 100.0, 11, vibration=Vibration(37.3, (0.3, 0.3, 0.5),
+                                                                       (0.005, 0.005, 0.002)))
+    det = detector(sim.rate_hz)
+    trs = det.process(sim.omega_b_rad_s, sim.f_b_m_s2)
+    assert [tr.kind for tr in trs] == ["rest"], [(tr.kind, sim.t_s[tr.index]) for tr in trs]
+    assert sim.t_s[trs[0].index] < sim.t_s[0] + 2.0
+
+
+def test_threshold_comes_from_the_measured_noise():
+    """White noise only: the detector's noise scale is the trapezoid's white-noise sigma."""
+    rate, n = 100.0, 6000
+    rng = np.random.default_rng(4)
+    sigma = np.array([1e-4, 2e-4, 3e-4, 1e-3, 2e-3, 3e-3])
+    x = rng.standard_normal((n, 6)) * sigma + [7e-5, 0.0, -5e-5, 0.1, 0.2, -9.8]
+    det = detector(rate)
+    assert [tr.kind for tr in det.process(x[:, :3], x[:, 3:])] == ["rest"]
+    taps = trapezoid_weights(det.cfg.half_window)
+    expected = sigma * math.sqrt((taps**2).sum()) / taps.sum()
+    np.testing.assert_allclose(det.rest_sigma_si(), expected, rtol=0.2)
+    np.testing.assert_allclose(det.rest_mean_si(), [7e-5, 0.0, -5e-5, 0.1, 0.2, -9.8],
+                               atol=3 * expected.max())
+    # a step of 12 sigma (of the low-passed signal) in one axis is motion, within the window
+    step = x[-300:].copy()
+    step[150:, 4] += 12 * expected[4]
+    trs = det.process(step[:, :3], step[:, 3:])
+    assert trs[0].kind == "motion"  # (then the new level is a new rest)
+    assert 0 <= trs[0].index - (n + 150) < 2 * det.cfg.half_window
+
+
+def test_saturated_int16_sample_is_motion_on_that_sample():
+    rate, n = 50.0, 1500
+    rng = np.random.default_rng(5)
+    w = np.trunc((rng.standard_normal((n, 3)) * 2e-3) / 1e-3) * 1e-3
+    f = np.trunc((rng.standard_normal((n, 3)) * 0.02 + [0, 0, -9.8]) / 9.80665e-3) * 9.80665e-3
+    w[1200, 1] = 32.767  # the int16 field is pinned at +32767 mrad/s
+    det = detector(rate, gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3)
+    trs = det.process(w, f)
+    assert [tr.kind for tr in trs][:2] == ["rest", "motion"]
+    assert trs[1].index == 1200 and det.forced_count == 1
+
+
+def test_truncated_int16_stream_at_rest_is_not_motion():
+    """SCALED_IMU: the gyro reads whole mrad/s (mostly 0): the LSB floor keeps the test sane."""
+    sim = simulate(scenario(stationary_s=300.0), grade("navigation"), 50.0, 3)
+    w = np.trunc(sim.omega_b_rad_s / 1e-3) * 1e-3
+    f = np.trunc(sim.f_b_m_s2 / 9.80665e-3) * 9.80665e-3
+    det = detector(sim.rate_hz, gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3)
+    assert [tr.kind for tr in det.process(w, f)] == ["rest"]
