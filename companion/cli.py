@@ -71,10 +71,11 @@ def _run(args) -> int:
 
 
 def _listen(args) -> int:
-    from companion.service.bus import listen
+    from companion.service.bus import BusSettings, listen
 
     cfg = load_config(args.config)
-    return listen(cfg.zenoh, count=args.count, timeout_s=args.timeout)
+    settings = BusSettings.from_config(cfg.zenoh)
+    return listen(settings, count=args.count or None, timeout_s=args.timeout or None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

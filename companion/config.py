@@ -14,6 +14,10 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from companion.nav import LATITUDE_METHODS, LONGITUDE_METHODS, Landmark
+from companion.nav.longitude import DEFAULT_MAX_RANGE_M
+from companion.pipeline import PipelineSettings
+
 IMU_MESSAGES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
 INJECT_MODES = ("origin", "home", "gps_input", "external_position")
 
@@ -46,6 +50,7 @@ class LandmarkConfig:
     bearing_deg: float = _spec(lo=-360.0, hi=360.0, doc="clockwise from the vehicle's heading")
     sigma_bearing_deg: float = _spec(lo=0.0, hi=180.0)
     alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0)
+    max_range_m: float = _spec(DEFAULT_MAX_RANGE_M, lo=100.0, hi=2e6, doc="visual range: not farther")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,14 +58,40 @@ class VehicleConfig:
     alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0, doc="site altitude AMSL (m) for the fix")
 
 
+def _pipe(name: str):
+    """The pipeline's own default for a setting: one source of truth for both."""
+    return _PIPELINE_DEFAULTS[name]
+
+
+_PIPELINE_DEFAULTS = {f.name: f.default for f in dataclasses.fields(PipelineSettings)}
+
+
 @dataclasses.dataclass(frozen=True)
 class EstimateConfig:
-    lat_method: str = _spec("atan2", choices=("atan2", "arcsin"))
-    lon_method: str = _spec(
-        "geodesic", choices=("geodesic", "rhumb_ellipsoid", "rhumb", "rhumb_approx", "rhumb_mean")
-    )
-    min_rest_s: float = _spec(30.0, lo=1.0, hi=86400.0, doc="stationary time before a first fix")
-    update_interval_s: float = _spec(5.0, lo=0.1, hi=3600.0, doc="refined fix every so often at rest")
+    lat_method: str = _spec(_pipe("lat_method"), choices=LATITUDE_METHODS)
+    lon_method: str = _spec(_pipe("lon_method"), choices=LONGITUDE_METHODS)
+    min_rest_s: float = _spec(_pipe("min_rest_s"), lo=1.0, hi=86400.0)
+    update_interval_s: float = _spec(_pipe("update_interval_s"), lo=0.1, hi=3600.0)
+    min_rate_hz: float = _spec(_pipe("min_rate_hz"), lo=0.1, hi=10000.0)
+    max_gap_periods: float = _spec(_pipe("max_gap_periods"), lo=1.5, hi=1e6)
+    taper_s: float = _spec(_pipe("taper_s"), lo=0.0, hi=600.0)
+    batch_block_s: float = _spec(_pipe("batch_block_s"), lo=0.01, hi=3600.0)
+    batch_max_blocks: int = _spec(_pipe("batch_max_blocks"), lo=16, hi=100000)
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorConfig:
+    """Stationarity detector knobs: PipelineSettings.detector_<name> (and edge_trim_s)."""
+
+    window_s: float = _spec(_pipe("detector_window_s"), lo=1e-3, hi=60.0)
+    block_s: float = _spec(_pipe("detector_block_s"), lo=1e-3, hi=60.0)
+    settle_s: float = _spec(_pipe("detector_settle_s"), lo=1e-3, hi=600.0)
+    reference_s: float = _spec(_pipe("detector_reference_s"), lo=1.0, hi=86400.0)
+    false_alarm: float = _spec(_pipe("detector_false_alarm"), lo=1e-300, hi=0.49)
+    max_rate_deg_s: float = _spec(_pipe("detector_max_rate_deg_s"), lo=1e-6, hi=1e4)
+    max_jitter_deg_s: float = _spec(_pipe("detector_max_jitter_deg_s"), lo=1e-6, hi=1e4)
+    max_jitter_m_s2: float = _spec(_pipe("detector_max_jitter_m_s2"), lo=1e-6, hi=1e4)
+    edge_trim_s: float = _spec(_pipe("edge_trim_s"), lo=0.0, hi=600.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,15 +132,6 @@ class ZenohConfig:
 class ServiceConfig:
     state_file: str | None = _spec(None, doc="last valid fix, written atomically; unset = none")
     status_interval_s: float = _spec(1.0, lo=0.1, hi=60.0)
-
-
-@dataclasses.dataclass(frozen=True)
-class DetectorConfig:
-    """Stationarity detector knobs; names and meaning follow companion.pipeline.PipelineSettings."""
-
-    window_s: float = _spec(0.5, lo=0.01, hi=60.0)
-    edge_trim_s: float = _spec(1.0, lo=0.0, hi=60.0)
-    min_rate_hz: float = _spec(10.0, lo=0.1, hi=10000.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -247,3 +269,26 @@ def load_config(path: str | Path | None) -> Config:
         return parse_config(data)
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+
+
+def pipeline_settings(cfg: Config) -> PipelineSettings:
+    """The pipeline's settings from a config: radians for the nav code, the rest by name."""
+    det = {
+        ("edge_trim_s" if f.name == "edge_trim_s" else f"detector_{f.name}"): getattr(cfg.detector, f.name)
+        for f in dataclasses.fields(DetectorConfig)
+    }
+    est = {f.name: getattr(cfg.estimate, f.name) for f in dataclasses.fields(EstimateConfig)}
+    landmarks = tuple(
+        Landmark(lm.name, math.radians(lm.lat_deg), math.radians(lm.lon_deg), math.radians(lm.bearing_deg),
+                 math.radians(lm.sigma_bearing_deg), lm.max_range_m)
+        for lm in cfg.landmark
+    )
+    return PipelineSettings(
+        gyro_bias_deg_h=cfg.imu.gyro_bias_deg_h,
+        accel_bias_mg=cfg.imu.accel_bias_mg,
+        landmarks=landmarks,
+        alt_m=cfg.vehicle.alt_m,
+        max_sigma_m=cfg.inject.max_sigma_m,
+        **est,
+        **det,
+    )

@@ -1,0 +1,285 @@
+"""IMU ingestion: MAVLink IMU messages (decoded by companion.wire) into SI samples on their own clock.
+
+One stream per (message, system, component, IMU id): streams are never mixed. Clock wraps,
+duplicates, backward steps and reboots are handled and counted; ArduPilot's boot gyro
+calibration is read from PARAM_VALUE and, when its offsets are known, undone (MAVLINK.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from companion.nav.constants import STANDARD_GRAVITY_M_S2
+from companion.pipeline import ImuBatch
+
+# Best first: float before int16 (1 mrad/s is 14x the Earth rate), then ArduPilot's IMU0 streams.
+IMU_PRIORITY = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU", "SCALED_IMU2", "SCALED_IMU3")
+IMU_NAMES = frozenset(IMU_PRIORITY)
+MILLI_G_M_S2 = STANDARD_GRAVITY_M_S2 * 1e-3
+# A backward step of more than this is a reboot (time since boot restarted), not a reordering.
+REBOOT_STEP_US = 2_000_000
+# Samples held back waiting for INS_GYR_CAL / INS_GYROFFS_* before going on without them.
+PARAM_WAIT_S = 30.0
+# HIGHRES_IMU fields_updated bits 0-5: xacc yacc zacc xgyro ygyro zgyro (common.xml).
+HIGHRES_IMU_BITS = 0x3F
+
+
+@dataclasses.dataclass(frozen=True, order=True)
+class StreamKey:
+    """Which IMU a sample came from; ``rank`` orders streams best first."""
+
+    rank: int
+    message: str
+    sysid: int
+    compid: int
+    imu_id: int
+
+    def label(self) -> str:
+        extra = f" id {self.imu_id}" if self.message in ("HIGHRES_IMU", "RAW_IMU") and self.imu_id else ""
+        return f"{self.message}{extra} from system {self.sysid}/{self.compid}"
+
+
+def _imu_index(message: str, imu_id: int) -> int:
+    """ArduPilot's IMU instance behind a stream: RAW_IMU/SCALED_IMU are IMU0, SCALED_IMU2/3 IMU1/2."""
+    return {"SCALED_IMU2": 1, "SCALED_IMU3": 2}.get(message, imu_id)
+
+
+def offset_param_names(imu_index: int) -> tuple[str, str, str]:
+    """INS_GYROFFS_X.. for IMU0, INS_GYR2OFFS_X.. for IMU1, INS_GYR3OFFS_X.. for IMU2 (rad/s)."""
+    stem = "INS_GYROFFS_" if imu_index == 0 else f"INS_GYR{imu_index + 1}OFFS_"
+    return (stem + "X", stem + "Y", stem + "Z")
+
+
+@dataclasses.dataclass
+class ClockCounters:
+    duplicates: int = 0
+    backward: int = 0
+    wraps: int = 0
+    reboots: int = 0
+    stale: int = 0  # HIGHRES_IMU samples whose fields_updated says the IMU fields are old
+
+    def as_dict(self) -> dict[str, int]:
+        return dataclasses.asdict(self)
+
+
+class _Stream:
+    """Clock and calibration state of one IMU stream."""
+
+    def __init__(self, key: StreamKey) -> None:
+        self.key = key
+        self.last_raw: int | None = None  # last accepted raw clock value (us or ms, unwrapped)
+        self.wrap_offset = 0
+        self.epoch = 0
+        self.counters = ClockCounters()
+        self.samples = 0
+        self.held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.held_span_s = 0.0
+        self.released = False
+        self.note = ""
+        self.offsets_rad_s: np.ndarray | None = None
+        self.log_map: list[tuple[float, int]] = []  # sparse (t_s, log_usec) pairs, one a second
+
+
+class ImuIngest:
+    """Turns wire batches into ImuBatch per stream. ``feed`` returns (key, epoch, batch) triples.
+
+    A new epoch (the autopilot rebooted) must start a new pipeline: its clock restarted.
+    """
+
+    def __init__(self, *, system_id: int | None = None, add_back_offsets: bool = True) -> None:
+        self.system_id = system_id
+        self.add_back_offsets = add_back_offsets
+        self.streams: dict[StreamKey, _Stream] = {}
+        self.params: dict[tuple[int, str], float] = {}
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _take_params(self, pv: np.ndarray) -> None:
+        rows = zip(pv["_sysid"].tolist(), pv["param_id"].tolist(), pv["param_value"].tolist(), strict=True)
+        for sysid, pid, value in rows:
+            name = pid.split(b"\0", 1)[0].decode("ascii", "replace")
+            if name.startswith("INS_GYR"):
+                self.params[(sysid, name)] = float(value)
+
+    def gyro_calibration(self, key: StreamKey) -> tuple[bool, np.ndarray | None, str]:
+        """(decided, offsets to add back or None, note) from the parameters seen so far."""
+        cal = self.params.get((key.sysid, "INS_GYR_CAL"))
+        if cal is None:
+            return False, None, ""
+        if cal == 0:
+            return True, None, "INS_GYR_CAL=0: no boot gyro calibration"
+        names = offset_param_names(_imu_index(key.message, key.imu_id))
+        vals = [self.params.get((key.sysid, n)) for n in names]
+        if any(v is None for v in vals):
+            return False, None, ""
+        offs = np.array(vals, dtype=float)
+        if not self.add_back_offsets:
+            return True, None, (
+                "INS_GYR_CAL=1 and the offsets were not added back: the boot calibration removed "
+                "the Earth rate (set INS_GYR_CAL=0)"
+            )
+        return True, offs, (
+            f"INS_GYR_CAL=1: added back boot gyro offsets {names[0][:-2]}* "
+            f"({', '.join(f'{v:.3g}' for v in offs)} rad/s); the residual bias is the raw sensor's"
+        )
+
+    # -- samples --------------------------------------------------------------------------------
+    def _key(self, message: str, sysid: int, compid: int, imu_id: int) -> StreamKey:
+        return StreamKey(IMU_PRIORITY.index(message), message, sysid, compid, imu_id)
+
+    def feed(self, arrays: dict[str, np.ndarray]) -> list[tuple[StreamKey, int, ImuBatch]]:
+        """Take one chunk's decoded arrays (name -> structured array); return new samples."""
+        pv = arrays.get("PARAM_VALUE")
+        if pv is not None and pv.size:
+            self._take_params(pv)
+        out: list[tuple[StreamKey, int, ImuBatch]] = []
+        for message in IMU_PRIORITY:
+            a = arrays.get(message)
+            if a is None or a.size == 0:
+                continue
+            if self.system_id is None:
+                self.system_id = int(a["_sysid"][0])
+            a = a[a["_sysid"] == self.system_id]
+            ids = a["id"] if "id" in a.dtype.names else np.zeros(a.shape[0], np.uint8)
+            groups = np.unique(np.stack([a["_compid"].astype(np.int64), ids.astype(np.int64)]), axis=1)
+            for compid, imu_id in groups.T.tolist():
+                sel = a[(a["_compid"] == compid) & (ids == imu_id)]
+                key = self._key(message, self.system_id, compid, imu_id)
+                stream = self.streams.setdefault(key, _Stream(key))
+                out.extend(self._ingest(stream, sel))
+        # Streams still waiting for parameters are released once the parameters arrive.
+        for stream in self.streams.values():
+            if not stream.released and self.gyro_calibration(stream.key)[0]:
+                out.extend(self._release(stream))
+        return out
+
+    def finish(self) -> list[tuple[StreamKey, int, ImuBatch]]:
+        """End of input: release what is still held back for want of parameters."""
+        out = []
+        for stream in self.streams.values():
+            if not stream.released:
+                out.extend(self._release(stream))
+        return out
+
+    def _clock(self, stream: _Stream, a: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """Split into (epoch, row index, t_s) runs with strictly increasing time."""
+        ms = "time_boot_ms" in a.dtype.names
+        raw = (a["time_boot_ms"] if ms else a["time_usec"]).astype(np.int64)
+        runs = []
+        start = 0
+        while start < raw.shape[0]:
+            r = raw[start:].copy()
+            if ms:  # uint32 milliseconds wrap after 49.7 days
+                wraps = np.flatnonzero(np.diff(r, prepend=r[0]) < -(1 << 31))
+                for w in wraps.tolist():
+                    r[w:] += 1 << 32
+                stream.counters.wraps += len(wraps)
+                r += stream.wrap_offset
+            scale_us = 1000 if ms else 1
+            prev = stream.last_raw if stream.last_raw is not None else r[0] - 1
+            running = np.maximum.accumulate(np.concatenate([[prev], r]))[:-1]
+            reboot = np.flatnonzero((running - r) * scale_us > REBOOT_STEP_US)
+            stop = int(reboot[0]) if reboot.size else r.shape[0]
+            seg, run = r[:stop], running[:stop]
+            keep = seg > run
+            stream.counters.duplicates += int(np.count_nonzero(seg == run))
+            stream.counters.backward += int(np.count_nonzero(seg < run))
+            idx = np.flatnonzero(keep) + start
+            if idx.size:
+                stream.last_raw = int(seg[keep][-1])
+                runs.append((stream.epoch, idx, seg[keep] * (scale_us * 1e-6)))
+            if not reboot.size:
+                break
+            stream.counters.reboots += 1
+            stream.epoch += 1
+            stream.last_raw = None
+            stream.wrap_offset = 0
+            start += stop
+        return runs
+
+    def _ingest(self, stream: _Stream, a: np.ndarray) -> list[tuple[StreamKey, int, ImuBatch]]:
+        if stream.key.message == "HIGHRES_IMU":
+            upd = a["fields_updated"].astype(np.int64)
+            stale = (upd != 0) & ((upd & HIGHRES_IMU_BITS) != HIGHRES_IMU_BITS)
+            stream.counters.stale += int(np.count_nonzero(stale))
+            a = a[~stale]
+        out = []
+        for epoch, idx, t_s in self._clock(stream, a):
+            rows = a[idx]
+            w = np.stack([rows["xgyro"], rows["ygyro"], rows["zgyro"]], axis=1).astype(np.float64)
+            f = np.stack([rows["xacc"], rows["yacc"], rows["zacc"]], axis=1).astype(np.float64)
+            if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
+                w *= 1e-3
+                f *= MILLI_G_M_S2
+            self._note_log_time(stream, t_s, rows["_log_usec"])
+            part = (np.full(t_s.shape[0], epoch), t_s, w, f)
+            if stream.released:
+                out.extend(self._emit(stream, *part))
+            else:
+                stream.held.append(part)
+                stream.held_span_s = float(t_s[-1] - stream.held[0][1][0])
+                if stream.held_span_s >= PARAM_WAIT_S:
+                    out.extend(self._release(stream))
+        return out
+
+    def _note_log_time(self, stream: _Stream, t_s: np.ndarray, log_usec: np.ndarray) -> None:
+        last = math.floor(stream.log_map[-1][0]) if stream.log_map else math.floor(t_s[0]) - 1
+        # one pair a second of IMU time: enough to place a segment in the tlog's time
+        marks = np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
+        for i in marks.tolist():
+            stream.log_map.append((float(t_s[i]), int(log_usec[i])))
+
+    def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
+        decided, offsets, note = self.gyro_calibration(stream.key)
+        if not decided:
+            cal = self.params.get((stream.key.sysid, "INS_GYR_CAL"))
+            note = (
+                "INS_GYR_CAL=1 but INS_GYROFFS_* are not in the log: the boot calibration removed the "
+                "Earth rate and cannot be undone (set INS_GYR_CAL=0)"
+                if cal == 1
+                else ""
+            )
+        stream.offsets_rad_s = offsets
+        stream.note = note
+        stream.released = True
+        held, stream.held = stream.held, []
+        out = []
+        for part in held:
+            out.extend(self._emit(stream, *part))
+        return out
+
+    def _emit(self, stream, epochs, t_s, w, f) -> list[tuple[StreamKey, int, ImuBatch]]:
+        if stream.offsets_rad_s is not None:
+            w = w + stream.offsets_rad_s  # ArduPilot subtracted them: add back (MAVLINK.md)
+        stream.samples += t_s.shape[0]
+        lsb_w, lsb_f = (0.0, 0.0) if stream.key.message == "HIGHRES_IMU" else (1e-3, MILLI_G_M_S2)
+        calibrated_away = "cannot be undone" in stream.note or "not added back" in stream.note
+        out = []
+        for epoch in np.unique(epochs).tolist():
+            m = epochs == epoch
+            out.append((stream.key, epoch, ImuBatch(
+                t_s=t_s[m], omega_b_rad_s=w[m], f_b_m_s2=f[m], message=stream.key.message,
+                gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
+                calibration_note=stream.note if calibrated_away else "",
+            )))
+        return out
+
+    def log_time_usec(self, key: StreamKey, t_s: float) -> int | None:
+        """The tlog time of IMU time t_s of stream key (nearest of the once-a-second marks)."""
+        marks = self.streams[key].log_map
+        if not marks:
+            return None
+        ts = np.array([m[0] for m in marks])
+        i = int(np.clip(np.searchsorted(ts, t_s), 0, len(marks) - 1))
+        if i > 0 and abs(ts[i - 1] - t_s) < abs(ts[i] - t_s):
+            i -= 1
+        return int(marks[i][1] + (t_s - marks[i][0]) * 1e6)
+
+
+def best_stream(keys: Iterable[StreamKey], message: str = "auto") -> StreamKey | None:
+    """The stream to use: the configured message, or the best present (float first)."""
+    keys = sorted(k for k in keys if message in ("auto", k.message))
+    return keys[0] if keys else None

@@ -1,0 +1,245 @@
+"""`companion replay`: a tlog through the same pipeline as the live service, judged against its GNSS.
+
+Reads the log chunk by chunk (memory does not grow with it), runs one pipeline per IMU stream
+and epoch, and reports the best stream's fixes and a summary with each fix's GNSS error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+from geographiclib.geodesic import Geodesic
+
+from companion.config import Config, pipeline_settings
+from companion.fix import Fix
+from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
+from companion.pipeline import FixUpdate, Pipeline
+from companion.wire.reader import Counters, read_tlog
+
+GNSS_NAMES = frozenset({"GPS_RAW_INT", "GLOBAL_POSITION_INT"})
+WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE"}
+
+
+@dataclasses.dataclass
+class _Gnss:
+    """GNSS positions in the log (tlog time, deg, m): GPS_RAW_INT 3D fixes, else GLOBAL_POSITION_INT."""
+
+    source: str = ""
+    log_usec: list[np.ndarray] = dataclasses.field(default_factory=list)
+    lat_deg: list[np.ndarray] = dataclasses.field(default_factory=list)
+    lon_deg: list[np.ndarray] = dataclasses.field(default_factory=list)
+    alt_m: list[np.ndarray] = dataclasses.field(default_factory=list)
+
+    def take(self, arrays: dict[str, np.ndarray]) -> None:
+        for name in ("GPS_RAW_INT", "GLOBAL_POSITION_INT"):
+            a = arrays.get(name)
+            if a is None or not a.size or (self.source and self.source != name):
+                continue
+            ok = (a["lat"] != 0) | (a["lon"] != 0)
+            if name == "GPS_RAW_INT":
+                ok &= a["fix_type"] >= 3
+            if not ok.any():
+                continue
+            a = a[ok]
+            self.source = name
+            self.log_usec.append(a["_log_usec"].astype(np.int64))
+            self.lat_deg.append(a["lat"] * 1e-7)
+            self.lon_deg.append(a["lon"] * 1e-7)
+            self.alt_m.append(a["alt"] * 1e-3)
+
+    def reference(self, t0_usec: int, t1_usec: int) -> tuple[float, float, float, int] | None:
+        """Median GNSS position over a tlog-time span: (lat, lon, alt, count) or None."""
+        if not self.log_usec:
+            return None
+        t = np.concatenate(self.log_usec)
+        m = (t >= t0_usec) & (t <= t1_usec)
+        if not m.any():
+            return None
+        return (
+            float(np.median(np.concatenate(self.lat_deg)[m])),
+            float(np.median(np.concatenate(self.lon_deg)[m])),
+            float(np.median(np.concatenate(self.alt_m)[m])),
+            int(m.sum()),
+        )
+
+
+def gnss_error(fix: Fix, ref: tuple[float, float, float, int]) -> dict[str, Any]:
+    """Error of a fix against a GNSS reference: north/east metres and in reported sigmas."""
+    lat, lon, _, count = ref
+    out: dict[str, Any] = {"gnss_samples": count, "gnss_lat_deg": lat, "gnss_lon_deg": lon}
+    north_m = Geodesic.WGS84.Inverse(lat, lon, fix.lat_deg, lon)["s12"] * math.copysign(1, fix.lat_deg - lat)
+    out["error_north_m"] = north_m
+    out["error_north_sigmas"] = north_m / fix.sigma_north_m if fix.sigma_north_m > 0 else None
+    if fix.lon_deg is None or fix.sigma_east_m is None:
+        out.update(error_east_m=None, error_m=None, error_sigmas=None)
+        return out
+    g = Geodesic.WGS84.Inverse(lat, lon, fix.lat_deg, fix.lon_deg)
+    az = math.radians(g["azi1"])
+    east_m = g["s12"] * math.sin(az)
+    out["error_east_m"] = east_m
+    out["error_m"] = g["s12"]
+    # Mahalanobis distance with the reported 2x2 covariance (sigma_north, sigma_east, correlation).
+    sn, se, rho = fix.sigma_north_m, fix.sigma_east_m, fix.corr_north_east or 0.0
+    cov = np.array([[sn * sn, rho * sn * se], [rho * sn * se, se * se]])
+    v = np.array([g["s12"] * math.cos(az), east_m])
+    try:
+        out["error_sigmas"] = float(math.sqrt(v @ np.linalg.solve(cov, v)))
+    except np.linalg.LinAlgError:
+        out["error_sigmas"] = None
+    return out
+
+
+@dataclasses.dataclass
+class ReplayResult:
+    fixes: list[Fix]
+    summary: dict[str, Any]
+
+
+class _Progress:
+    """A progress bar on stderr for long logs (only on a terminal, at most 5 updates a second)."""
+
+    def __init__(self, total_bytes: int, stream: TextIO, enabled: bool) -> None:
+        self.total = max(total_bytes, 1)
+        self.stream = stream
+        self.enabled = enabled and total_bytes > 20_000_000 and stream.isatty()
+        self.last = 0.0
+
+    def update(self, done_bytes: int) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self.last < 0.2:
+            return
+        self.last = now
+        frac = min(done_bytes / self.total, 1.0)
+        bar = "#" * int(frac * 30)
+        self.stream.write(f"\rreplay [{bar:<30}] {frac:6.1%} of {self.total / 1e6:.0f} MB")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+
+
+def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
+               on_fix: Callable[[Fix], None] | None = None) -> ReplayResult:
+    """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all."""
+    settings = pipeline_settings(cfg)
+    ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
+    active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
+    finals: dict[StreamKey, list[Fix]] = {}
+    gnss = _Gnss()
+    counters = Counters()
+    size = Path(path).stat().st_size if Path(path).is_file() else 0
+    bar = _Progress(size, progress or sys.stderr, progress is not None)
+
+    def take(key: StreamKey, events) -> None:
+        for ev in events:
+            if isinstance(ev, FixUpdate) and ev.final:
+                finals.setdefault(key, []).append(ev.fix)
+
+    def run(items) -> None:
+        for key, epoch, batch in items:
+            current = active.get(key)
+            if current is None or current[0] != epoch:
+                if current is not None:  # the autopilot rebooted: its clock restarted
+                    take(key, current[1].finish())
+                current = active[key] = (epoch, Pipeline(settings))
+            take(key, current[1].feed(batch))
+
+    for batch in read_tlog(path, names=WANTED):
+        counters.add(batch.counters)
+        arrays = batch.arrays()
+        gnss.take(arrays)
+        run(ingest.feed(arrays))
+        bar.update(counters.bytes_total)
+    run(ingest.finish())
+    for key, (_, pipe) in active.items():
+        take(key, pipe.finish())
+    bar.close()
+
+    chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
+    fixes = finals.get(chosen, []) if chosen else []
+    for fix in fixes:
+        if on_fix:
+            on_fix(fix)
+    summary = _summary(path, cfg, counters, ingest, chosen, fixes, gnss)
+    return ReplayResult(fixes, summary)
+
+
+def _summary(path, cfg, counters, ingest, chosen, fixes, gnss) -> dict[str, Any]:
+    streams = {}
+    for key, s in sorted(ingest.streams.items()):
+        streams[key.label()] = {"samples": s.samples, **s.counters.as_dict(), "gyro_calibration": s.note}
+    summary: dict[str, Any] = {
+        "type": "summary",
+        "log": str(path),
+        "frames": counters.total_frames,
+        "bad_frames": counters.crc_failures,
+        "bytes_skipped": counters.bytes_skipped,
+        "signed_frames": counters.signed_frames,
+        "messages": dict(sorted(counters.frames.items())),
+        "imu_streams": streams,
+        "imu_message": chosen.message if chosen else None,
+        "imu_stream": chosen.label() if chosen else None,
+        "imu_samples": ingest.streams[chosen].samples if chosen else 0,
+        "segments": len(fixes),
+        "valid_fixes": sum(f.valid for f in fixes),
+        "gnss_source": gnss.source or None,
+        "gnss_errors": [],
+    }
+    if chosen is None:
+        wanted = cfg.imu.message
+        summary["reason"] = (
+            "no IMU messages in the log" if wanted == "auto" else f"no {wanted} messages in the log"
+        )
+    elif not fixes:
+        summary["reason"] = "the vehicle never stood still long enough for a fix"
+    for i, fix in enumerate(fixes):
+        t0 = ingest.log_time_usec(chosen, fix.t_start_s)
+        t1 = ingest.log_time_usec(chosen, fix.t_end_s)
+        ref = gnss.reference(t0, t1) if t0 is not None and t1 is not None else None
+        if ref is not None:
+            summary["gnss_errors"].append({"fix": i, **gnss_error(fix, ref)})
+    return summary
+
+
+def format_table(result: ReplayResult) -> str:
+    """A readable table of the fixes and the summary (the default, non-JSON output)."""
+    s = result.summary
+    lines = [
+        f"log {s['log']}: {s['frames']} frames, {s['bad_frames']} bad, {s['bytes_skipped']} bytes skipped",
+        f"IMU: {s['imu_stream'] or 'none'}, {s['imu_samples']} samples; {s['segments']} stationary "
+        f"segment(s), {s['valid_fixes']} valid fix(es)",
+    ]
+    for name, st in s["imu_streams"].items():
+        if st["gyro_calibration"]:
+            lines.append(f"  {name}: {st['gyro_calibration']}")
+    if s.get("reason"):
+        lines.append(f"no fix: {s['reason']}")
+    errors = {e["fix"]: e for e in s["gnss_errors"]}
+    if result.fixes:
+        lines.append(
+            f"{'#':>2} {'t_start_s':>10} {'t_end_s':>10} {'lat_deg':>10} {'lon_deg':>10} {'heading':>8} "
+            f"{'sN_m':>8} {'sE_m':>8} {'sHdg':>7} {'valid':>5} {'GNSS err m (sig)':>17}  reason"
+        )
+    for i, f in enumerate(result.fixes):
+        lon = f"{f.lon_deg:10.5f}" if f.lon_deg is not None else f"{'-':>10}"
+        se = f"{f.sigma_east_m:8.0f}" if f.sigma_east_m is not None else f"{'-':>8}"
+        e = errors.get(i)
+        err = "-"
+        if e is not None:
+            dist = e["error_m"] if e["error_m"] is not None else abs(e["error_north_m"])
+            sig = e["error_sigmas"] if e["error_sigmas"] is not None else e["error_north_sigmas"]
+            err = f"{dist:.0f} ({sig:.1f})" if sig is not None else f"{dist:.0f}"
+        lines.append(
+            f"{i:>2} {f.t_start_s:10.2f} {f.t_end_s:10.2f} {f.lat_deg:10.5f} {lon} {f.heading_deg:8.3f} "
+            f"{f.sigma_north_m:8.0f} {se} {f.sigma_heading_deg:7.3f} {'yes' if f.valid else 'no':>5} "
+            f"{err:>17}  {f.reason}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,291 @@
+"""`companion replay` end to end: simulated logs of every grade and message, the real log, bad input.
+
+Truth is the simulator's (its truth JSON and the GPS_RAW_INT it writes) and pymavlink's decoding.
+"""
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geographiclib.geodesic import Geodesic
+from pymavlink import mavutil
+
+from companion.cli import main as companion_main
+from companion.config import load_config, parse_config
+from companion.replay import replay_log
+from sitl_replay.cli import main as sitl_main
+
+ROOT = Path(__file__).parent.parent
+REAL_LOG = ROOT / "tests" / "data" / "arducopter_flight.tlog"
+SAMPLE = ROOT / "sitl_replay" / "data" / "sample_nav.tlog"
+
+
+def simulate(directory: Path, name: str, *args: str) -> tuple[Path, Path, dict]:
+    out = directory / f"{name}.tlog"
+    assert sitl_main(["simulate", "--out", str(out), "--config-out", str(directory / f"{name}.toml"), *args]) == 0
+    return out, directory / f"{name}.toml", json.loads((directory / f"{name}.truth.json").read_text())
+
+
+def truth_errors(fix, truth: dict) -> tuple[float, float, float]:
+    """North and east error (m) and heading error (deg) of a fix against the simulated truth."""
+    sc = truth["scenario"]
+    g = Geodesic.WGS84.Inverse(sc["lat_deg"], sc["lon_deg"], fix.lat_deg, sc["lon_deg"])
+    north = math.copysign(g["s12"], fix.lat_deg - sc["lat_deg"])
+    east = math.nan
+    if fix.lon_deg is not None:
+        g = Geodesic.WGS84.Inverse(sc["lat_deg"], sc["lon_deg"], sc["lat_deg"], fix.lon_deg)
+        east = math.copysign(g["s12"], fix.lon_deg - sc["lon_deg"])
+    dh = (fix.heading_deg - sc["heading_deg"] + 180) % 360 - 180
+    return north, east, dh
+
+
+def replay(path: Path, cfg_path: Path, **overrides):
+    cfg = load_config(cfg_path)
+    if overrides:
+        import tomllib
+
+        doc = tomllib.loads(cfg_path.read_text())
+        for section, values in overrides.items():
+            doc.setdefault(section, {}).update(values)
+        cfg = parse_config(doc)
+    return replay_log(path, cfg)
+
+
+COMMON = ("--rate", "20", "--taxi", "5", "--drive-off", "5", "--lat", "48.45", "--heading", "37")
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("logs")
+    made = {}
+    for grade in ("navigation", "tactical", "industrial", "consumer"):
+        made[(grade, "HIGHRES_IMU")] = simulate(d, grade, "--grade", grade, "--duration", "300", "--seed", "4",
+                                                *COMMON)
+    for message in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"):
+        made[("navigation", message)] = simulate(d, message, "--grade", "navigation", "--message", message,
+                                                 "--duration", "120", "--seed", "5", *COMMON)
+    return made
+
+
+@pytest.mark.parametrize(
+    ("grade", "message"),
+    [("navigation", "HIGHRES_IMU"), ("tactical", "HIGHRES_IMU"), ("industrial", "HIGHRES_IMU"),
+     ("consumer", "HIGHRES_IMU"), ("navigation", "SCALED_IMU"), ("navigation", "SCALED_IMU2"),
+     ("navigation", "SCALED_IMU3"), ("navigation", "RAW_IMU")],
+)
+def test_each_grade_and_message_errors_within_four_reported_sigmas(logs, grade, message):
+    path, cfg_path, truth = logs[(grade, message)]
+    result = replay(path, cfg_path, inject={"max_sigma_m": 10_000.0})
+    assert result.summary["imu_message"] == message
+    assert result.fixes, result.summary
+    fix = result.fixes[-1]
+    rest = truth["stationary_segments"][0] if "stationary_segments" in truth else None
+    if rest is not None:  # the segment lies inside the true rest, trimmed at both ends
+        assert rest["t_start_s"] <= fix.t_start_s < fix.t_end_s <= rest["t_end_s"]
+    if math.isnan(fix.lat_deg):  # int16 gyros at rest read 0: no direction at all, and it says so
+        assert not fix.valid and message != "HIGHRES_IMU"
+    else:
+        north, east, dh = truth_errors(fix, truth)
+        assert abs(north) <= 4 * fix.sigma_north_m, (north, fix.sigma_north_m)
+        if fix.lon_deg is not None:
+            assert abs(east) <= 4 * fix.sigma_east_m, (east, fix.sigma_east_m)
+        assert abs(dh) <= 4 * fix.sigma_heading_deg or fix.sigma_heading_deg >= 45, (dh, fix.sigma_heading_deg)
+    if grade == "navigation" and message == "HIGHRES_IMU":
+        assert fix.valid, fix.reason
+        assert fix.sigma_horizontal_m < 10_000
+        assert fix.sigma_heading_deg < 0.1
+    else:
+        assert not fix.valid
+        assert fix.reason
+    if message != "HIGHRES_IMU":
+        assert "resolution" in fix.reason and "14x the Earth rate" in fix.reason
+    if grade in ("consumer", "industrial"):
+        assert fix.sensor_verdict == "cannot find north"
+    if grade == "consumer":
+        assert "cannot find north" in fix.reason
+    if grade == "tactical":
+        assert fix.sigma_heading_deg < 3.0 and fix.sigma_north_m > 10e3  # heading yes, position no
+        assert "exceeds max_sigma_m" in fix.reason
+
+
+def test_gyro_calibration_at_boot_is_detected_and_undone(tmp_path):
+    args = ("--grade", "navigation", "--duration", "300", "--seed", "4", *COMMON)
+    plain_path, cfg_path, truth = simulate(tmp_path, "plain", *args)
+    cal_path, _, _ = simulate(tmp_path, "cal", *args, "--gyro-cal")
+    plain = replay(plain_path, cfg_path).fixes[-1]
+    added = replay(cal_path, cfg_path)
+    note = next(iter(added.summary["imu_streams"].values()))["gyro_calibration"]
+    assert "added back" in note
+    assert added.fixes[-1].lat_deg == pytest.approx(plain.lat_deg, abs=1e-6)
+    removed = replay(cal_path, cfg_path, imu={"add_back_gyro_offsets": False}).fixes[-1]
+    assert not removed.valid
+    assert "INS_GYR_CAL" in removed.reason
+    north, _, _ = truth_errors(removed, truth)
+    assert abs(north) > 1000 or removed.sigma_north_m > 1e5  # garbage, and it says so
+
+
+def test_bundled_sample_against_its_truth():
+    result = replay_log(SAMPLE, load_config(ROOT / "configs" / "sample.toml"))
+    truth = json.loads(SAMPLE.with_suffix(".truth.json").read_text())
+    (fix,) = result.fixes
+    assert fix.valid
+    north, east, dh = truth_errors(fix, truth)
+    assert abs(north) < 4 * fix.sigma_north_m and abs(east) < 4 * fix.sigma_east_m
+    assert abs(dh) < 4 * fix.sigma_heading_deg
+    (err,) = result.summary["gnss_errors"]  # the GPS_RAW_INT the simulator logged is the truth
+    assert err["error_m"] == pytest.approx(math.hypot(north, east), rel=0.01)
+    assert err["error_sigmas"] < 4
+
+
+def pymavlink_counts(path: Path) -> dict[str, int]:
+    m = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    counts: dict[str, int] = {}
+    for _ in range(1_000_000):
+        msg = m.recv_msg()
+        if msg is None:
+            break
+        t = msg.get_type()
+        if t != "BAD_DATA":
+            counts[t] = counts.get(t, 0) + 1
+    return counts
+
+
+def test_real_arducopter_log_counts_no_valid_fix_no_crash():
+    result = replay_log(REAL_LOG, load_config(None))
+    expected = pymavlink_counts(REAL_LOG)
+    got = result.summary["messages"]
+    for name in ("RAW_IMU", "SCALED_IMU2", "GPS_RAW_INT", "HEARTBEAT"):
+        # our parser keeps every frame pymavlink keeps (it may recover more after corruption)
+        assert got[name] >= expected[name] and got[name] - expected[name] <= 0.01 * expected[name], name
+    assert result.summary["imu_message"] == "RAW_IMU"  # int16 only: the best present
+    assert not any(f.valid for f in result.fixes)
+    for f in result.fixes:
+        assert "2 Hz" in f.reason or "too slow" in f.reason or "cannot find north" in f.reason
+    assert result.summary["gnss_source"] == "GPS_RAW_INT"
+
+
+def flip_bits(data: bytes, fraction: float, seed: int) -> bytes:
+    rng = np.random.default_rng(seed)
+    buf = np.frombuffer(data, dtype=np.uint8).copy()
+    idx = rng.choice(buf.size, size=max(1, int(buf.size * fraction)), replace=False)
+    buf[idx] ^= (1 << rng.integers(0, 8, size=idx.size)).astype(np.uint8)
+    return buf.tobytes()
+
+
+def test_corruption_leaves_the_fix_unchanged_within_its_noise(logs, tmp_path):
+    path, cfg_path, _ = logs[("navigation", "HIGHRES_IMU")]
+    clean = replay(path, cfg_path).fixes[-1]
+    bad = tmp_path / "flipped.tlog"
+    bad.write_bytes(flip_bits(path.read_bytes(), 0.0005, seed=9))
+    result = replay(bad, cfg_path)
+    assert result.summary["bad_frames"] > 0
+    fix = result.fixes[-1]
+    # a few lost samples move the mean by a fraction of its noise, nothing more
+    assert (fix.t_start_s, fix.t_end_s) == pytest.approx((clean.t_start_s, clean.t_end_s), abs=0.5)
+    assert abs(fix.lat_deg - clean.lat_deg) < 0.25 * clean.sigma_lat_deg
+    assert abs(fix.heading_deg - clean.heading_deg) < 0.25 * clean.sigma_heading_deg
+    assert result.summary["imu_samples"] >= 0.9 * replay(path, cfg_path).summary["imu_samples"]
+    cut = tmp_path / "cut.tlog"
+    data = path.read_bytes()
+    cut.write_bytes(data[: int(len(data) * 0.8) + 3])  # mid-frame
+    fix = replay(cut, cfg_path).fixes[-1]
+    assert abs(fix.lat_deg - clean.lat_deg) < 1.0 * clean.sigma_lat_deg
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "companion", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_bad_input_is_one_line_never_a_traceback(tmp_path):
+    missing = run_cli("replay", str(tmp_path / "nope.tlog"))
+    assert missing.returncode == 1 and "Traceback" not in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1 and "nope.tlog" in missing.stderr
+    directory = run_cli("replay", str(tmp_path))
+    assert directory.returncode == 1 and len(directory.stderr.strip().splitlines()) == 1
+    bad_cfg = tmp_path / "bad.toml"
+    bad_cfg.write_text("[inject]\nmax_sigma_m = 'far'\n")
+    r = run_cli("replay", str(SAMPLE), "--config", str(bad_cfg))
+    assert r.returncode == 2 and "inject.max_sigma_m" in r.stderr and "Traceback" not in r.stderr
+    for name, content in (("empty", b""), ("garbage", np.random.default_rng(1).bytes(200_000)),
+                          ("text", b"hello world\n" * 1000)):
+        p = tmp_path / f"{name}.tlog"
+        p.write_bytes(content)
+        r = run_cli("replay", str(p), "--json")
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        summary = json.loads(r.stdout.strip().splitlines()[-1])
+        assert summary["type"] == "summary" and summary["segments"] == 0
+        assert summary["reason"] == "no IMU messages in the log"
+
+
+def test_nan_inf_saturation_and_absurd_timestamps_give_fixes_or_reasons(tmp_path):
+    from companion.wire.frames import Stream, encode_tlog
+    from companion.wire.reader import scan_tlog
+
+    path, cfg_path, _ = simulate(tmp_path, "n", "--grade", "navigation", "--duration", "300", "--seed", "4",
+                                 *COMMON)
+    arrays, _ = scan_tlog(path, ["HIGHRES_IMU"])
+    a = arrays["HIGHRES_IMU"].copy()
+    rng = np.random.default_rng(3)
+    nan_rows = rng.choice(a.size, 40, replace=False)
+    a["xgyro"][nan_rows[:20]] = np.nan
+    a["zacc"][nan_rows[20:]] = np.inf
+    a["time_usec"][a.size // 2] = np.iinfo(np.uint64).max // 2  # one absurd timestamp
+    fields = {n: a[n] for n in a.dtype.names if not n.startswith("_")}
+    bad = tmp_path / "bad_values.tlog"
+    bad.write_bytes(encode_tlog([Stream("HIGHRES_IMU", a["_log_usec"], fields)]))
+    result = replay(bad, cfg_path)
+    assert result.fixes, result.summary  # one absurd stamp and a few NaN cost samples, not the log
+    for f in result.fixes:
+        assert math.isfinite(f.lat_deg) and (f.valid or f.reason)
+    # int16 saturation: an IMU pinned at full scale is never at rest and never valid
+    raw_path, raw_cfg, _ = simulate(tmp_path, "r", "--grade", "navigation", "--message", "RAW_IMU",
+                                    "--duration", "60", "--seed", "4", *COMMON)
+    arrays, _ = scan_tlog(raw_path, ["RAW_IMU"])
+    r = arrays["RAW_IMU"].copy()
+    r["xacc"] = 32767
+    fields = {n: r[n] for n in r.dtype.names if not n.startswith("_")}
+    sat = tmp_path / "saturated.tlog"
+    sat.write_bytes(encode_tlog([Stream("RAW_IMU", r["_log_usec"], fields)]))
+    assert not any(f.valid for f in replay(sat, raw_cfg).fixes)
+
+
+GOLDEN = ROOT / "tests" / "data" / "golden_sample_replay.jsonl"
+
+
+def test_golden_cli_output_on_the_bundled_sample(monkeypatch):
+    """Regenerate with: companion replay sitl_replay/data/sample_nav.tlog --config configs/sample.toml
+    --json --no-progress > tests/data/golden_sample_replay.jsonl (and review the diff)."""
+    r = run_cli("replay", str(SAMPLE.relative_to(ROOT)), "--config", "configs/sample.toml", "--json",
+                "--no-progress")
+    assert r.returncode == 0, r.stderr
+    got = [json.loads(line) for line in r.stdout.splitlines()]
+    want = [json.loads(line) for line in GOLDEN.read_text().splitlines()]
+    assert [g["type"] for g in got] == [w["type"] for w in want]
+    for g, w in zip(got, want, strict=True):
+        assert g.keys() == w.keys()
+        for k, v in w.items():
+            if isinstance(v, float):
+                assert g[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+            elif k != "log":
+                assert g[k] == v, k
+
+
+def test_readable_table_without_json(capsys):
+    assert companion_main(["replay", str(SAMPLE), "--config", str(ROOT / "configs" / "sample.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "1 valid fix(es)" in out and "HIGHRES_IMU" in out and "GNSS err" in out
+
+
+def test_replay_copes_with_a_copy_of_the_real_log_with_no_config(tmp_path):
+    p = tmp_path / "copy.tlog"
+    shutil.copy(REAL_LOG, p)
+    r = run_cli("replay", str(p), "--json")
+    assert r.returncode == 0 and "Traceback" not in r.stderr
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert lines[-1]["type"] == "summary"
+    assert all(not x["valid"] for x in lines[:-1])
