@@ -42,7 +42,8 @@ def test_geodesic_solver_recovers_a_direct_position_to_a_millimetre(lat, lon, az
     lat0, lon0 = landmark_from(lat, lon, azimuth, distance)
     assume(abs(lat0 - lat) > 1e-6)
     try:
-        sol = solve_longitude(r(lat0), r(lon0), r(lat), r(azimuth))
+        # the sighting bounds the range: the user knows the landmark is not 3x farther
+        sol = solve_longitude(r(lat0), r(lon0), r(lat), r(azimuth), max_range_m=2 * distance + 20e3)
     except IllConditionedError:
         # Only where the geodesic grazes the parallel (toward +-90 deg, far from the landmark) or
         # where meridians converge so fast that a second point sees the same azimuth (polar, far).

@@ -26,7 +26,9 @@ MIN_ABS_COS_AZIMUTH = math.sin(math.radians(0.5))
 MAX_ABS_LAT_RAD = math.radians(89.5)
 # The same 0.5 deg cut-off as an amplification: 1/sin(0.5 deg) ~ 115; beyond 1,000 no fix.
 MAX_SLIDE = 1000.0
-SCAN_MIN_M = 300e3
+# Default bound on the range of a sighted landmark (visual range; the horizon from a 180 m mast is
+# ~50 km). Farther solutions are inconsistent, and a second solution within it is an ambiguity.
+DEFAULT_MAX_RANGE_M = 100e3
 
 _GEOD = Geodesic.WGS84
 
@@ -62,6 +64,20 @@ def _check(lat0: float, lat: float, azimuth: float) -> tuple[float, float, float
     return lat0, lat, azimuth
 
 
+def _check_side(lat0: float, lat: float, azimuth: float) -> None:
+    """A rhumb line's latitude is monotonic: a landmark north of us is sighted northward.
+
+    Eq. (7) gives the same longitude for A and A + 180 deg, so without this check a latitude error
+    larger than the landmark's north-south offset would silently put us on the wrong side of it.
+    """
+    if (lat0 - lat) * math.cos(azimuth) < 0:
+        where = "north" if lat0 > lat else "south"
+        raise IllConditionedError(
+            f"the landmark lies {where} of latitude {math.degrees(lat):.4f} deg but was sighted at azimuth "
+            f"{math.degrees(azimuth):.2f} deg: the latitude and the sighting disagree"
+        )
+
+
 def _mercator(lat: float) -> float:
     """ln tan(pi/4 + phi/2) = atanh(sin phi): the spherical isometric latitude (paper eq. 7)."""
     return math.atanh(math.sin(lat))
@@ -76,6 +92,7 @@ def isometric_latitude(lat: float) -> float:
 def rhumb_longitude(lat0: float, lon0: float, lat: float, azimuth: float) -> float:
     """Paper eq. (7): lambda = lambda0 + tan A ln(tan(pi/4 + phi/2) / tan(pi/4 + phi0/2))."""
     lat0, lat, azimuth = _check(lat0, lat, azimuth)
+    _check_side(lat0, lat, azimuth)
     lon0 = finite("lon0", lon0)
     return lon0 + math.tan(azimuth) * (_mercator(lat) - _mercator(lat0))
 
@@ -83,6 +100,7 @@ def rhumb_longitude(lat0: float, lon0: float, lat: float, azimuth: float) -> flo
 def rhumb_longitude_approx(lat0: float, lon0: float, lat: float, azimuth: float) -> float:
     """Paper eq. (8): lambda ~ lambda0 + tan A * 2 sin((phi - phi0)/2) / cos((phi + phi0)/2)."""
     lat0, lat, azimuth = _check(lat0, lat, azimuth)
+    _check_side(lat0, lat, azimuth)
     lon0 = finite("lon0", lon0)
     return lon0 + math.tan(azimuth) * 2.0 * math.sin((lat - lat0) / 2) / math.cos((lat + lat0) / 2)
 
@@ -90,6 +108,7 @@ def rhumb_longitude_approx(lat0: float, lon0: float, lat: float, azimuth: float)
 def rhumb_longitude_mean(lat0: float, lon0: float, lat: float, azimuth: float) -> float:
     """Paper eq. (9), dead-reckoning mean-value form: dlambda = tan A dphi / cos(phi_m)."""
     lat0, lat, azimuth = _check(lat0, lat, azimuth)
+    _check_side(lat0, lat, azimuth)
     lon0 = finite("lon0", lon0)
     return lon0 + math.tan(azimuth) * (lat - lat0) / math.cos((lat + lat0) / 2)
 
@@ -97,6 +116,7 @@ def rhumb_longitude_mean(lat0: float, lon0: float, lat: float, azimuth: float) -
 def rhumb_longitude_ellipsoid(lat0: float, lon0: float, lat: float, azimuth: float) -> float:
     """Rhumb line on the WGS84 ellipsoid: dlambda = tan A (psi - psi0), psi isometric latitude."""
     lat0, lat, azimuth = _check(lat0, lat, azimuth)
+    _check_side(lat0, lat, azimuth)
     lon0 = finite("lon0", lon0)
     return lon0 + math.tan(azimuth) * (isometric_latitude(lat) - isometric_latitude(lat0))
 
@@ -125,23 +145,29 @@ def _azimuth_to_landmark(lat: float, lon: float, lat0: float, lon0: float) -> fl
     return math.radians(g["azi1"])
 
 
-def _wrap_pi(x: float) -> float:
+def _wrap_pi(x):
     return (x + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def geodesic_longitude(lat0: float, lon0: float, lat: float, azimuth: float) -> float:
+def geodesic_longitude(
+    lat0: float, lon0: float, lat: float, azimuth: float, max_range_m: float = DEFAULT_MAX_RANGE_M
+) -> float:
     """Longitude (rad) of the point at ``lat`` whose WGS84 geodesic to the landmark (lat0, lon0)
     leaves with azimuth ``azimuth`` (clockwise from true north): the line-of-sight solution.
 
     A 1-D root find on geographiclib's Inverse azi1, started from the ellipsoidal rhumb line.
-    Raises IllConditionedError when the bearing line does not cross the parallel cleanly.
+    Raises IllConditionedError when the bearing line does not cross the parallel cleanly, meets it
+    farther than ``max_range_m`` from the landmark, or meets it twice within that range.
     """
-    return _geodesic_solve(lat0, lon0, lat, azimuth).lon_rad
+    return _geodesic_solve(lat0, lon0, lat, azimuth, max_range_m).lon_rad
 
 
-def _geodesic_solve(lat0: float, lon0: float, lat: float, azimuth: float) -> LongitudeSolution:
+def _geodesic_solve(
+    lat0: float, lon0: float, lat: float, azimuth: float, max_range_m: float = DEFAULT_MAX_RANGE_M
+) -> LongitudeSolution:
     lat0, lat, azimuth = _check(lat0, lat, azimuth)
     lon0 = finite("lon0", lon0)
+    max_range_m = finite("max_range_m", max_range_m)
     if abs(lat - lat0) < 1e-9:  # 6 mm: the bearing line meets this parallel at the landmark itself
         raise IllConditionedError(
             "lat equals the landmark's latitude: the bearing line meets that parallel only at the "
@@ -186,6 +212,12 @@ def _geodesic_solve(lat0: float, lon0: float, lat: float, azimuth: float) -> Lon
     dist_m = _GEOD.Inverse(
         math.degrees(lat), math.degrees(lon), math.degrees(lat0), math.degrees(lon0), Geodesic.DISTANCE
     )["s12"]
+    if dist_m > max_range_m:
+        raise IllConditionedError(
+            f"the bearing line meets latitude {math.degrees(lat):.4f} deg only {dist_m / 1e3:.0f} km from "
+            f"the landmark, beyond its {max_range_m / 1e3:.0f} km range: the latitude and the sighting "
+            "disagree"
+        )
     slide_per_north = abs(n_east * dlon_dlat / m_merid)
     slide_per_cross = abs(n_east * dlon_daz) / max(dist_m, 1.0)
     if max(slide_per_north, slide_per_cross) > MAX_SLIDE:
@@ -194,33 +226,48 @@ def _geodesic_solve(lat0: float, lon0: float, lat: float, azimuth: float) -> Lon
             f"{dist_m / 1e3:.0f} km from the landmark: the point slides "
             f"{max(slide_per_north, slide_per_cross):.0f} m per metre of error, longitude is ill-conditioned"
         )
-    _check_unique(residual, lon, dist_m, n_east, azimuth)
+    _check_unique(residual, lon, lat, lat0, lon0, max_range_m, n_east, azimuth)
     return LongitudeSolution(_wrap_pi(lon), dlon_dlat, dlon_daz)
 
 
-def _check_unique(residual: Callable[[float], float], lon: float, dist_m: float, n_east: float,
-                  azimuth: float) -> None:
-    """Raise when a second point of the parallel, as near the landmark, sees it at the same azimuth.
+def _check_unique(residual: Callable[[float], float], lon: float, lat: float, lat0: float, lon0: float,
+                  max_range_m: float, n_east: float, azimuth: float) -> None:
+    """Raise when a second point of the parallel within range sees the landmark at the same azimuth.
 
     Near +-90 deg a geodesic through the landmark can cross the parallel twice with the same
-    azimuth: a sighting cannot tell the two apart. Scan 2 x the distance (at least 300 km,
-    beyond any line of sight) either side.
+    azimuth: a sighting cannot tell the two apart. Scan the parallel within max_range_m of the
+    landmark's meridian with the closed-form great-circle azimuth (vectorised, aligned to the
+    ellipsoid at the root), then confirm each candidate bracket with geographiclib.
     """
-    span_rad = (2.0 * max(dist_m, SCAN_MIN_M) + 10e3) / n_east
-    grid = lon + np.linspace(-span_rad, span_rad, 161)
-    g = np.array([residual(x) for x in grid])
+    span_rad = (max_range_m + 10e3) / n_east
+    grid = lon0 + np.linspace(-span_rad, span_rad, 2001)
+    dlon = lon0 - grid
+    sph = np.arctan2(np.sin(dlon) * math.cos(lat0),
+                     math.cos(lat) * math.sin(lat0) - math.sin(lat) * math.cos(lat0) * np.cos(dlon))
+    d_root = lon0 - lon
+    sph_root = math.atan2(math.sin(d_root) * math.cos(lat0),
+                          math.cos(lat) * math.sin(lat0) - math.sin(lat) * math.cos(lat0) * math.cos(d_root))
+    g = _wrap_pi(sph + (residual(lon) + azimuth - sph_root) - azimuth)
     flips = np.flatnonzero((np.sign(g[:-1]) != np.sign(g[1:])) & (np.abs(g[:-1] - g[1:]) < math.pi))
-    others = [i for i in flips.tolist() if abs(grid[i] - lon) > 1.5 * (2 * span_rad / 160)]
-    if others:
-        apart_km = min(abs(grid[i] - lon) for i in others) * n_east / 1e3
-        raise IllConditionedError(
-            f"two points on this latitude, about {apart_km:.0f} km apart, both see the landmark at azimuth "
-            f"{math.degrees(azimuth):.2f} deg: longitude is ill-conditioned (ambiguous)"
-        )
+    step = grid[1] - grid[0]
+    for i in flips.tolist():
+        if abs(_wrap_pi(grid[i] - lon)) <= 3 * step:
+            continue  # the root itself
+        lo, hi = grid[max(i - 2, 0)], grid[min(i + 3, grid.shape[0] - 1)]
+        if math.copysign(1, residual(lo)) == math.copysign(1, residual(hi)):
+            continue
+        far = _GEOD.Inverse(math.degrees(lat), math.degrees(grid[i]), math.degrees(lat0), math.degrees(lon0),
+                            Geodesic.DISTANCE)["s12"]
+        if far <= max_range_m:
+            apart_km = abs(_wrap_pi(grid[i] - lon)) * n_east / 1e3
+            raise IllConditionedError(
+                f"two points on this latitude, about {apart_km:.0f} km apart, both see the landmark at "
+                f"azimuth {math.degrees(azimuth):.2f} deg: longitude is ill-conditioned (ambiguous)"
+            )
 
 
 def _numeric_solution(fn: Callable[[float, float, float, float], float]):
-    def solve(lat0: float, lon0: float, lat: float, azimuth: float) -> LongitudeSolution:
+    def solve(lat0: float, lon0: float, lat: float, azimuth: float, _max_range_m: float) -> LongitudeSolution:
         lon = fn(lat0, lon0, lat, azimuth)
         h = 1e-7
         dlat = (fn(lat0, lon0, lat + h, azimuth) - fn(lat0, lon0, lat - h, azimuth)) / (2 * h)
@@ -240,11 +287,19 @@ _SOLVERS = {
 
 
 def solve_longitude(
-    lat0: float, lon0: float, lat: float, azimuth: float, method: str = "geodesic"
+    lat0: float,
+    lon0: float,
+    lat: float,
+    azimuth: float,
+    method: str = "geodesic",
+    max_range_m: float = DEFAULT_MAX_RANGE_M,
 ) -> LongitudeSolution:
-    """Longitude by ``method`` (one of LONGITUDE_METHODS) with d lon/d lat and d lon/d azimuth."""
+    """Longitude by ``method`` (one of LONGITUDE_METHODS) with d lon/d lat and d lon/d azimuth.
+
+    ``max_range_m`` bounds the landmark's range for the geodesic solver (visual range).
+    """
     try:
         solver = _SOLVERS[method]
     except KeyError:
         raise ValueError(f"method must be one of {LONGITUDE_METHODS}, got {method!r}") from None
-    return solver(lat0, lon0, lat, azimuth)
+    return solver(lat0, lon0, lat, azimuth, max_range_m)

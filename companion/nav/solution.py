@@ -17,7 +17,7 @@ import numpy as np
 from companion.nav._check import covariance, finite, latitude_rad, vector3
 from companion.nav.alignment import gyrocompass, latitude
 from companion.nav.constants import radii_of_curvature_m
-from companion.nav.longitude import IllConditionedError, solve_longitude
+from companion.nav.longitude import DEFAULT_MAX_RANGE_M, IllConditionedError, solve_longitude
 
 STATE = ("lat", "lon", "heading", "roll", "pitch")
 
@@ -34,6 +34,7 @@ class Landmark(NamedTuple):
     lon_rad: float
     bearing_rad: float
     sigma_bearing_rad: float
+    max_range_m: float = DEFAULT_MAX_RANGE_M  # it cannot be farther (visual range)
 
 
 class Ellipse(NamedTuple):
@@ -152,7 +153,7 @@ def solve_fix(
         sigma_b = finite(f"landmark {lm.name!r} sigma_bearing", lm.sigma_bearing_rad)
         azimuth = float(_wrap_pi(heading + bearing))
         try:
-            sol = solve_longitude(lat0, lon0, lat, azimuth, lon_method)
+            sol = solve_longitude(lat0, lon0, lat, azimuth, lon_method, lm.max_range_m)
         except IllConditionedError as exc:
             problems.append(f"landmark {lm.name!r}: {exc}")
             continue
