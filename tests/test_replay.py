@@ -27,7 +27,10 @@ SAMPLE = ROOT / "sitl_replay" / "data" / "sample_nav.tlog"
 
 def simulate(directory: Path, name: str, *args: str) -> tuple[Path, Path, dict]:
     out = directory / f"{name}.tlog"
-    assert sitl_main(["simulate", "--out", str(out), "--config-out", str(directory / f"{name}.toml"), *args]) == 0
+    assert (
+        sitl_main(["simulate", "--out", str(out), "--config-out", str(directory / f"{name}.toml"), *args])
+        == 0
+    )
     return out, directory / f"{name}.toml", json.loads((directory / f"{name}.truth.json").read_text())
 
 
@@ -64,19 +67,38 @@ def logs(tmp_path_factory):
     d = tmp_path_factory.mktemp("logs")
     made = {}
     for grade in ("navigation", "tactical", "industrial", "consumer"):
-        made[(grade, "HIGHRES_IMU")] = simulate(d, grade, "--grade", grade, "--duration", "300", "--seed", "4",
-                                                *COMMON)
+        made[(grade, "HIGHRES_IMU")] = simulate(
+            d, grade, "--grade", grade, "--duration", "300", "--seed", "4", *COMMON
+        )
     for message in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"):
-        made[("navigation", message)] = simulate(d, message, "--grade", "navigation", "--message", message,
-                                                 "--duration", "120", "--seed", "5", *COMMON)
+        made[("navigation", message)] = simulate(
+            d,
+            message,
+            "--grade",
+            "navigation",
+            "--message",
+            message,
+            "--duration",
+            "120",
+            "--seed",
+            "5",
+            *COMMON,
+        )
     return made
 
 
 @pytest.mark.parametrize(
     ("grade", "message"),
-    [("navigation", "HIGHRES_IMU"), ("tactical", "HIGHRES_IMU"), ("industrial", "HIGHRES_IMU"),
-     ("consumer", "HIGHRES_IMU"), ("navigation", "SCALED_IMU"), ("navigation", "SCALED_IMU2"),
-     ("navigation", "SCALED_IMU3"), ("navigation", "RAW_IMU")],
+    [
+        ("navigation", "HIGHRES_IMU"),
+        ("tactical", "HIGHRES_IMU"),
+        ("industrial", "HIGHRES_IMU"),
+        ("consumer", "HIGHRES_IMU"),
+        ("navigation", "SCALED_IMU"),
+        ("navigation", "SCALED_IMU2"),
+        ("navigation", "SCALED_IMU3"),
+        ("navigation", "RAW_IMU"),
+    ],
 )
 def test_each_grade_and_message_errors_within_four_reported_sigmas(logs, grade, message):
     path, cfg_path, truth = logs[(grade, message)]
@@ -94,7 +116,10 @@ def test_each_grade_and_message_errors_within_four_reported_sigmas(logs, grade, 
         assert abs(north) <= 4 * fix.sigma_north_m, (north, fix.sigma_north_m)
         if fix.lon_deg is not None:
             assert abs(east) <= 4 * fix.sigma_east_m, (east, fix.sigma_east_m)
-        assert abs(dh) <= 4 * fix.sigma_heading_deg or fix.sigma_heading_deg >= 45, (dh, fix.sigma_heading_deg)
+        assert abs(dh) <= 4 * fix.sigma_heading_deg or fix.sigma_heading_deg >= 45, (
+            dh,
+            fix.sigma_heading_deg,
+        )
     if grade == "navigation" and message == "HIGHRES_IMU":
         assert fix.valid, fix.reason
         assert fix.sigma_horizontal_m < 10_000
@@ -198,7 +223,9 @@ def test_corruption_leaves_the_fix_unchanged_within_its_noise(logs, tmp_path):
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "companion", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "companion", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_bad_input_is_one_line_never_a_traceback(tmp_path):
@@ -211,8 +238,11 @@ def test_bad_input_is_one_line_never_a_traceback(tmp_path):
     bad_cfg.write_text("[inject]\nmax_sigma_m = 'far'\n")
     r = run_cli("replay", str(SAMPLE), "--config", str(bad_cfg))
     assert r.returncode == 2 and "inject.max_sigma_m" in r.stderr and "Traceback" not in r.stderr
-    for name, content in (("empty", b""), ("garbage", np.random.default_rng(1).bytes(200_000)),
-                          ("text", b"hello world\n" * 1000)):
+    for name, content in (
+        ("empty", b""),
+        ("garbage", np.random.default_rng(1).bytes(200_000)),
+        ("text", b"hello world\n" * 1000),
+    ):
         p = tmp_path / f"{name}.tlog"
         p.write_bytes(content)
         r = run_cli("replay", str(p), "--json")
@@ -226,8 +256,9 @@ def test_nan_inf_saturation_and_absurd_timestamps_give_fixes_or_reasons(tmp_path
     from companion.wire.frames import Stream, encode_tlog
     from companion.wire.reader import scan_tlog
 
-    path, cfg_path, _ = simulate(tmp_path, "n", "--grade", "navigation", "--duration", "300", "--seed", "4",
-                                 *COMMON)
+    path, cfg_path, _ = simulate(
+        tmp_path, "n", "--grade", "navigation", "--duration", "300", "--seed", "4", *COMMON
+    )
     arrays, _ = scan_tlog(path, ["HIGHRES_IMU"])
     a = arrays["HIGHRES_IMU"].copy()
     rng = np.random.default_rng(3)
@@ -243,8 +274,19 @@ def test_nan_inf_saturation_and_absurd_timestamps_give_fixes_or_reasons(tmp_path
     for f in result.fixes:
         assert math.isfinite(f.lat_deg) and (f.valid or f.reason)
     # int16 saturation: an IMU pinned at full scale is never at rest and never valid
-    raw_path, raw_cfg, _ = simulate(tmp_path, "r", "--grade", "navigation", "--message", "RAW_IMU",
-                                    "--duration", "60", "--seed", "4", *COMMON)
+    raw_path, raw_cfg, _ = simulate(
+        tmp_path,
+        "r",
+        "--grade",
+        "navigation",
+        "--message",
+        "RAW_IMU",
+        "--duration",
+        "60",
+        "--seed",
+        "4",
+        *COMMON,
+    )
     arrays, _ = scan_tlog(raw_path, ["RAW_IMU"])
     r = arrays["RAW_IMU"].copy()
     r["xacc"] = 32767
@@ -260,8 +302,9 @@ GOLDEN = ROOT / "tests" / "data" / "golden_sample_replay.jsonl"
 def test_golden_cli_output_on_the_bundled_sample(monkeypatch):
     """Regenerate with: companion replay sitl_replay/data/sample_nav.tlog --config configs/sample.toml
     --json --no-progress > tests/data/golden_sample_replay.jsonl (and review the diff)."""
-    r = run_cli("replay", str(SAMPLE.relative_to(ROOT)), "--config", "configs/sample.toml", "--json",
-                "--no-progress")
+    r = run_cli(
+        "replay", str(SAMPLE.relative_to(ROOT)), "--config", "configs/sample.toml", "--json", "--no-progress"
+    )
     assert r.returncode == 0, r.stderr
     got = [json.loads(line) for line in r.stdout.splitlines()]
     want = [json.loads(line) for line in GOLDEN.read_text().splitlines()]
