@@ -1,4 +1,4 @@
-"""The project's own vectorised MAVLink codec: tlog/stream parsing and frame encoding.
+"""The project's own vectorised MAVLink codec: frame encoding and tlog/stream parsing.
 
 frames: layouts, X.25 CRC, encode_tlog/encode_frames; reader: read_tlog, scan_tlog, StreamParser.
 """
@@ -13,14 +13,30 @@ from companion.wire.frames import (
     layout,
     x25_crc,
 )
+from companion.wire.reader import (
+    Batch,
+    Counters,
+    StreamParser,
+    TlogError,
+    decoded_dtype,
+    read_tlog,
+    scan_tlog,
+)
 
 __all__ = [
+    "Batch",
+    "Counters",
     "Layout",
     "Stream",
+    "StreamParser",
+    "TlogError",
     "WireError",
+    "decoded_dtype",
     "encode_frames",
     "encode_tlog",
     "frame_bytes",
     "layout",
+    "read_tlog",
+    "scan_tlog",
     "x25_crc",
 ]

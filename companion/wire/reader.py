@@ -517,11 +517,23 @@ def scan_tlog(
     wanted = _check_names(names) or frozenset()
     out = {name: _Growing(decoded_dtype(name)) for name in wanted}
     total = Counters()
+    size = _source_size(source)
     for batch in read_tlog(source, chunk_bytes=chunk_bytes, names=wanted):
         total.add(batch.counters)
+        # Expected share of the whole file, so the output is sized about once, not regrown.
+        scale = size / total.bytes_total if size and total.bytes_total else 1.0
         for name in wanted:
-            out[name].append(batch.decode(name))
+            out[name].append(batch.decode(name), scale)
     return {name: g.result() for name, g in out.items()}, total
+
+
+def _source_size(source: str | os.PathLike | BinaryIO) -> int | None:
+    try:
+        if isinstance(source, (str, os.PathLike)):
+            return os.stat(source).st_size
+        return os.fstat(source.fileno()).st_size
+    except (OSError, AttributeError, ValueError, io.UnsupportedOperation):
+        return None
 
 
 class _Growing:
@@ -533,11 +545,13 @@ class _Growing:
         self._raw = np.zeros(0, dtype=np.uint8)
         self._used = 0
 
-    def append(self, part: np.ndarray) -> None:
+    def append(self, part: np.ndarray, scale: float = 1.0) -> None:
+        """Append; scale = expected final size / size so far (reserves that much, +5 %)."""
         raw = part.view(np.uint8).reshape(-1)
         need = self._used + raw.shape[0]
         if need > self._raw.shape[0]:
-            self._raw.resize(max(need, self._raw.shape[0] * 3 // 2), refcheck=False)
+            guess = int(need * scale * 1.05)
+            self._raw.resize(max(need, self._raw.shape[0] * 3 // 2, guess), refcheck=False)
         self._raw[self._used : need] = raw
         self._used = need
 
@@ -550,7 +564,8 @@ class StreamParser:
     """Parser for a live MAVLink byte stream (UDP datagrams, serial reads): no stamps.
 
     feed() keeps an incomplete frame (under 300 bytes) for the next call; frames get the
-    arrival time the caller gives (microseconds, any clock it chooses).
+    arrival time the caller gives (microseconds, any clock it chooses). Skipped bytes are
+    counted once the next accepted frame shows where the gap ends.
     """
 
     def __init__(self, names: Iterable[str] | None = None) -> None:
