@@ -129,7 +129,8 @@ class _Progress:
 def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
                on_fix: Callable[[Fix], None] | None = None) -> ReplayResult:
     """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all."""
-    settings = pipeline_settings(cfg)
+    # Replay reports each segment's final fix: refined fixes while at rest are for the live service.
+    settings = dataclasses.replace(pipeline_settings(cfg), update_interval_s=math.inf)
     ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
     active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
     finals: dict[StreamKey, list[Fix]] = {}

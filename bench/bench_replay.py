@@ -1,0 +1,93 @@
+"""The whole `companion replay` process against pymavlink merely parsing the same tlog, in one run.
+
+Targets (issue 4): >= 20x on a 200,000-message HIGHRES_IMU log (wall time of the whole process,
+Python start-up included) and >= 100x in messages per second on a log of a few million messages;
+peak memory of the replay process must not grow with the log. Medians of --repeats runs.
+
+    .venv/bin/python bench/bench_replay.py [--big-samples 3000000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+
+def simulate(out: Path, samples: int, rate_hz: float = 100.0) -> None:
+    duration = samples / rate_hz - 30.0
+    cmd = [sys.executable, "-m", "sitl_replay", "simulate", "--out", str(out), "--grade", "navigation",
+           "--rate", str(rate_hz), "--duration", f"{duration:.2f}", "--taxi", "20", "--drive-off", "10",
+           "--seed", "1", "--config-out", str(out.with_suffix(".toml"))]
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+
+
+def pymavlink_parse_s(path: Path) -> tuple[float, int]:
+    t0 = time.perf_counter()
+    m = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    n = 0
+    while m.recv_msg() is not None:
+        n += 1
+    return time.perf_counter() - t0, n
+
+
+def replay_process(path: Path) -> tuple[float, float]:
+    """Wall time (s) and peak RSS (MB) of `companion replay --json` as a separate process."""
+    cmd = [sys.executable, "-m", "companion", "replay", str(path), "--config", str(path.with_suffix(".toml")),
+           "--json", "--no-progress"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"companion replay failed with {proc.returncode}")
+    return wall, usage.ru_maxrss / 1024
+
+
+def frames_in(path: Path) -> int:
+    from companion.wire.reader import read_tlog
+
+    return sum(len(b) for b in read_tlog(path))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--small-samples", type=int, default=200_000)
+    ap.add_argument("--big-samples", type=int, default=3_000_000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        small, big = Path(tmp) / "small.tlog", Path(tmp) / "big.tlog"
+        simulate(small, args.small_samples)
+        simulate(big, args.big_samples)
+        n_small, n_big = frames_in(small), frames_in(big)
+        pym = [pymavlink_parse_s(small) for _ in range(args.repeats)]
+        assert all(n == n_small for _, n in pym), "pymavlink and companion.wire disagree on the count"
+        ours_small = [replay_process(small) for _ in range(args.repeats)]
+        ours_big = [replay_process(big) for _ in range(args.repeats)]
+    pym_s = statistics.median(t for t, _ in pym)
+    small_s = statistics.median(t for t, _ in ours_small)
+    big_s = statistics.median(t for t, _ in ours_big)
+    pym_rate, big_rate = n_small / pym_s, n_big / big_s
+    print(f"{'':42} {'messages':>10} {'seconds':>8} {'msgs/s':>10} {'peak MB':>8}")
+    print(f"{'pymavlink parse only (200k log)':42} {n_small:>10,} {pym_s:>8.2f} {pym_rate:>10,.0f} {'':>8}")
+    print(f"{'companion replay, whole process (200k log)':42} {n_small:>10,} {small_s:>8.2f} "
+          f"{n_small / small_s:>10,.0f} {max(m for _, m in ours_small):>8.0f}")
+    print(f"{'companion replay, whole process (big log)':42} {n_big:>10,} {big_s:>8.2f} "
+          f"{big_rate:>10,.0f} {max(m for _, m in ours_big):>8.0f}")
+    print(f"ratio, 200k log, whole process vs pymavlink parse: {pym_s / small_s:.1f}x (target >= 20x)")
+    print(f"ratio, big log, msgs/s vs pymavlink's:             {big_rate / pym_rate:.1f}x (target >= 100x)")
+    print(f"medians of {args.repeats}; {os.cpu_count()} cores; machine shared, compare within this run")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
