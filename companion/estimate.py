@@ -32,6 +32,9 @@ NO_NORTH_RATIO = 0.1
 # |mean gyro| must be within this many 1-sigma (plus 2 % of Omega for scale errors) of Omega.
 EARTH_RATE_CONSISTENCY_SIGMA = 5.0
 CALIBRATED_AWAY_RATIO = 0.5  # below this fraction of Omega: the boot calibration removed it
+# First-order propagation through atan2 holds while the gyro's 1-sigma error is small against its
+# reading; beyond 30 % (17 deg of direction) latitude and heading are reported as unknown (inf).
+LINEAR_LIMIT = 0.3
 
 
 class StreamFacts(NamedTuple):
@@ -117,9 +120,13 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
                        f"(min_rate_hz {settings.min_rate_hz:g})")
     if stream.calibration_note:
         reasons.append(stream.calibration_note)
+    norm = float(np.linalg.norm(summary.omega_b_rad_s))
+    sigma = _gyro_sigma(cov_w)
+    if resolves and not sigma < LINEAR_LIMIT * norm:
+        ratio = sigma / max(norm, 1e-300)
+        reasons.append(f"gyro 1-sigma {sigma / DEG_PER_H_TO_RAD_S:.3g} deg/h is {ratio:.2g}x its "
+                       "reading: latitude and heading unknown")
     if resolves:
-        norm = float(np.linalg.norm(summary.omega_b_rad_s))
-        sigma = math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov_w))), 0.0))
         tol = EARTH_RATE_CONSISTENCY_SIGMA * sigma + 0.02 * EARTH_RATE_RAD_S
         ratio = norm / EARTH_RATE_RAD_S
         b_deg_h = bias / DEG_PER_H_TO_RAD_S
@@ -133,6 +140,10 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
             reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: a bias beyond "
                            f"gyro_bias_deg_h {b_deg_h:.3g}, or the vehicle was turning")
     return reasons
+
+
+def _gyro_sigma(cov_w: np.ndarray) -> float:
+    return math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov_w))), 0.0))
 
 
 def _opt(x: float) -> float | None:
@@ -152,19 +163,23 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
                         lat_method=settings.lat_method, lon_method=settings.lon_method)
     except ValueError as exc:
         reasons.append(f"no fix: {exc}")
+    # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
+    unknown = not _gyro_sigma(cov_w) < LINEAR_LIMIT * float(np.linalg.norm(summary.omega_b_rad_s))
     if sol is not None:
         if not settings.landmarks:
             reasons.append("no landmark configured: longitude unknown")
         elif sol.landmark is None:
             reasons.extend(sol.problems or ("no landmark gave a longitude",))
-        if sol.ellipse is not None and math.isfinite(sol.ellipse.major_m):
-            horizontal = sol.ellipse.major_m
-            if not horizontal <= settings.max_sigma_m:
-                reasons.append(f"horizontal 1-sigma {_metres(horizontal)} exceeds max_sigma_m "
-                               f"{settings.max_sigma_m:g} m")
-        elif not sol.sigma_north_m <= settings.max_sigma_m:
-            reasons.append(f"horizontal 1-sigma at least {_metres(sol.sigma_north_m)} (latitude "
-                           f"alone) exceeds max_sigma_m {settings.max_sigma_m:g} m")
+        limit = f"max_sigma_m {settings.max_sigma_m:g} m"
+        lower_bound = sol.ellipse is None  # no longitude: latitude alone bounds it from below
+        horizontal = sol.sigma_north_m if lower_bound else sol.ellipse.major_m
+        horizontal = math.inf if unknown else horizontal
+        if not math.isfinite(horizontal):
+            reasons.append(f"horizontal 1-sigma unknown: not within {limit}")
+        elif not horizontal <= settings.max_sigma_m:
+            what = (f"at least {_metres(horizontal)} (latitude alone)" if lower_bound
+                    else _metres(horizontal))
+            reasons.append(f"horizontal 1-sigma {what} exceeds {limit}")
     deg = math.degrees
     common = dict(
         alt_m=settings.alt_m,
@@ -183,23 +198,29 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
                    sigma_lat_deg=nan, sigma_lon_deg=None, sigma_heading_deg=nan,
                    sigma_north_m=nan, sigma_east_m=None, **common)
     ell = sol.ellipse
+    inf = math.inf
+
+    def sigma_deg(name: str) -> float:
+        return inf if unknown and name in ("lat", "lon", "heading") else deg(sol.sigma(name))
+
+    has_lon = math.isfinite(sol.lon_rad)
     return Fix(
         lat_deg=deg(sol.lat_rad),
         lon_deg=_opt(deg(sol.lon_rad)),
         heading_deg=deg(sol.heading_rad) % 360.0,
         roll_deg=deg(sol.roll_rad),
         pitch_deg=deg(sol.pitch_rad),
-        sigma_lat_deg=deg(sol.sigma("lat")),
-        sigma_lon_deg=_opt(deg(sol.sigma("lon"))),
-        sigma_heading_deg=deg(sol.sigma("heading")),
-        sigma_north_m=sol.sigma_north_m,
-        sigma_east_m=_opt(sol.sigma_east_m),
+        sigma_lat_deg=sigma_deg("lat"),
+        sigma_lon_deg=sigma_deg("lon") if has_lon else None,
+        sigma_heading_deg=sigma_deg("heading"),
+        sigma_north_m=inf if unknown else sol.sigma_north_m,
+        sigma_east_m=(inf if unknown else sol.sigma_east_m) if has_lon else None,
         sigma_roll_deg=deg(sol.sigma("roll")),
         sigma_pitch_deg=deg(sol.sigma("pitch")),
-        corr_north_east=_opt(sol.corr_north_east),
-        ellipse_major_m=None if ell is None else ell.major_m,
-        ellipse_minor_m=None if ell is None else ell.minor_m,
-        ellipse_azimuth_deg=None if ell is None else deg(ell.azimuth_rad),
+        corr_north_east=None if unknown else _opt(sol.corr_north_east),
+        ellipse_major_m=None if ell is None else (inf if unknown else ell.major_m),
+        ellipse_minor_m=None if ell is None else (inf if unknown else ell.minor_m),
+        ellipse_azimuth_deg=None if ell is None or unknown else deg(ell.azimuth_rad),
         landmark=sol.landmark,
         **common,
     )

@@ -36,7 +36,7 @@ LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks 
 # ----------------------------------------------------------------------------- input
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, slots=True)
 class ImuBatch:
     """Consecutive samples of ONE IMU stream, FRD body frame, SI units.
 
@@ -60,30 +60,37 @@ class ImuBatch:
     calibration_note: str = ""
 
     def __post_init__(self) -> None:
-        t = np.array(self.t_s, dtype=np.float64, copy=True).reshape(-1)
-        w = np.array(self.omega_b_rad_s, dtype=np.float64, copy=True)
-        f = np.array(self.f_b_m_s2, dtype=np.float64, copy=True)
+        # lean: the ingestion builds one of these per IMU message in the live service
+        t = np.array(self.t_s, dtype=np.float64)  # np.array copies
+        w = np.array(self.omega_b_rad_s, dtype=np.float64)
+        f = np.array(self.f_b_m_s2, dtype=np.float64)
+        if t.ndim != 1:
+            t = t.reshape(-1)
         n = t.shape[0]
-        if w.size == 0 and n == 0:
-            w = w.reshape(0, 3)
-        if f.size == 0 and n == 0:
-            f = f.reshape(0, 3)
         if w.shape != (n, 3) or f.shape != (n, 3):
-            raise ValueError(f"ImuBatch needs t_s (N,), omega_b_rad_s (N, 3), f_b_m_s2 (N, 3); got "
-                             f"{t.shape}, {w.shape}, {f.shape}")
-        for name in ("gyro_lsb_rad_s", "accel_lsb_m_s2"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"ImuBatch {name} must be finite and >= 0, got {v!r}")
-        if not isinstance(self.message, str) or not self.message:
+            if n == 0 and w.size == 0 and f.size == 0:
+                w, f = w.reshape(0, 3), f.reshape(0, 3)
+            else:
+                raise ValueError(f"ImuBatch needs t_s (N,), omega_b_rad_s (N, 3), f_b_m_s2 (N, 3); "
+                                 f"got {t.shape}, {w.shape}, {f.shape}")
+        lsb_g, lsb_a = self.gyro_lsb_rad_s, self.accel_lsb_m_s2
+        if not (type(lsb_g) is float and type(lsb_a) is float and 0.0 <= lsb_g < math.inf
+                and 0.0 <= lsb_a < math.inf):
+            for name, v in (("gyro_lsb_rad_s", lsb_g), ("accel_lsb_m_s2", lsb_a)):
+                if not (_is_number(v) and math.isfinite(v) and v >= 0):
+                    raise ValueError(f"ImuBatch {name} must be finite and >= 0, got {v!r}")
+            object.__setattr__(self, "gyro_lsb_rad_s", float(lsb_g))
+            object.__setattr__(self, "accel_lsb_m_s2", float(lsb_a))
+        if type(self.message) is not str or not self.message:
             raise ValueError(f"ImuBatch message must be a non-empty string, got {self.message!r}")
-        if self.calibration_note is None:
-            object.__setattr__(self, "calibration_note", "")
-        elif not isinstance(self.calibration_note, str):
-            raise ValueError(f"ImuBatch calibration_note must be a string, got "
-                             f"{self.calibration_note!r}")
-        for a in (t, w, f):
-            a.flags.writeable = False
+        note = self.calibration_note
+        if type(note) is not str:
+            if note is not None and not isinstance(note, str):
+                raise ValueError(f"ImuBatch calibration_note must be a string, got {note!r}")
+            object.__setattr__(self, "calibration_note", note or "")
+        t.flags.writeable = False
+        w.flags.writeable = False
+        f.flags.writeable = False
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "omega_b_rad_s", w)
         object.__setattr__(self, "f_b_m_s2", f)
@@ -122,9 +129,12 @@ class PipelineSettings:
     edge_trim_s: float = _setting(
         1.0, "first and last seconds of each rest that are not used (detection delay), s")
     taper_s: float = _setting(1.0, "cosine edge of the Tukey window of the segment means, s")
-    batch_block_s: float = _setting(2.0, "base block of the batch-means covariance, s")
+    batch_block_s: float = _setting(
+        2.0, "hop between the Hann humps of the batch-means covariance (blocks grow from it), s")
     batch_max_blocks: int = _setting(64, "block means kept before neighbours are merged (even)")
-    detector_window_s: float = _setting(0.1, "length of the detector's trapezoid low-pass, s")
+    detector_window_s: float = _setting(
+        0.1, "length of the detector's trapezoid low-pass, s; lengthen it (0.3) when vibration, "
+             "after aliasing by the stream's rate, lies below ~10 Hz (37 Hz in a 50 Hz stream)")
     detector_block_s: float = _setting(0.25, "block for the detector's noise statistics, s")
     detector_settle_s: float = _setting(1.0, "quiet time needed to (re)acquire rest, s")
     detector_reference_s: float = _setting(

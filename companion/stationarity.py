@@ -38,9 +38,12 @@ How it decides (all on the IMU's own sample clock; identical for any batch split
   used, if the within-block noise is no more than PRIOR_NOISE_RATIO times what it was then (same
   vibration environment): a block-mean variance cannot be learnt from one second of data.
 
-Limits (inertial sensors cannot see them): constant velocity looks exactly like rest, and a turn
-steadier and slower than ``detector_max_rate_deg_s`` passes the acquisition test; the estimator's
-Earth-rate consistency check (companion.estimate) catches the latter.
+Limits. Inertial sensors cannot see them: constant velocity looks exactly like rest, and a turn
+steadier and slower than ``detector_max_rate_deg_s`` passes the acquisition test (the estimator's
+Earth-rate consistency check, companion.estimate, catches the latter). And in the first rest of a
+run, strong vibration that the trapezoid passes (aliased below ~10 Hz) hides slow accelerations
+from the per-sample test until the block test has its own scatter (MIN_BLOCK_TEST_BLOCKS blocks):
+lengthen ``detector_window_s`` (0.3 s) for such a vehicle.
 """
 
 from __future__ import annotations

@@ -31,35 +31,76 @@ HIGHRES = StreamFacts("HIGHRES_IMU", 100.0)
 
 def landmark(lat_deg, lon_deg, heading_deg, azimuth_deg=15.0, distance_m=20e3, sigma_deg=0.01):
     g = Geodesic.WGS84.Direct(lat_deg, lon_deg, azimuth_deg, distance_m)
-    return Landmark("mast", math.radians(g["lat2"]), math.radians(g["lon2"]),
-                    math.radians(azimuth_deg - heading_deg), math.radians(sigma_deg))
+    return Landmark(
+        "mast",
+        math.radians(g["lat2"]),
+        math.radians(g["lon2"]),
+        math.radians(azimuth_deg - heading_deg),
+        math.radians(sigma_deg),
+    )
 
 
-def closed_form(lat_deg=45.0, roll_deg=1.5, pitch_deg=-2.0, heading_deg=37.0, *, omega_extra=(0, 0, 0),
-                earth_rate_scale=1.0, var_w=1e-20, var_f=1e-10, duration_s=600.0, samples=60000):
+def closed_form(
+    lat_deg=45.0,
+    roll_deg=1.5,
+    pitch_deg=-2.0,
+    heading_deg=37.0,
+    *,
+    omega_extra=(0, 0, 0),
+    earth_rate_scale=1.0,
+    var_w=1e-20,
+    var_f=1e-10,
+    duration_s=600.0,
+    samples=60000,
+):
     """A segment whose means are the exact vectors at rest (no noise in them)."""
     c_nb = dcm_body_to_ned(*(math.radians(x) for x in (roll_deg, pitch_deg, heading_deg))).T
     lat = math.radians(lat_deg)
     w = earth_rate_scale * (c_nb @ earth_rate_ned_rad_s(lat)) + np.asarray(omega_extra, float)
     f = c_nb @ specific_force_ned_m_s2(lat)
-    return SegmentSummary(w, f, var_w * np.eye(3), var_f * np.eye(3), 100.0, 100.0 + duration_s,
-                          samples, 40, 8.0, "batch means", 1.0 / samples)
+    return SegmentSummary(
+        w,
+        f,
+        var_w * np.eye(3),
+        var_f * np.eye(3),
+        100.0,
+        100.0 + duration_s,
+        samples,
+        40,
+        8.0,
+        "batch means",
+        1.0 / samples,
+    )
 
 
 def configured(g) -> dict:
     """Residual biases as a datasheet would state them: turn-on bias and in-run drift together."""
-    gyro = math.hypot(g.gyro_bias_deg_h, gm_sigma_from_bias_instability(g.gyro_bias_instability_deg_h))
+    gyro = math.hypot(
+        g.gyro_bias_deg_h, gm_sigma_from_bias_instability(g.gyro_bias_instability_deg_h)
+    )
     accel = math.hypot(g.accel_bias_mg, gm_sigma_from_bias_instability(g.accel_bias_instability_mg))
     return dict(gyro_bias_deg_h=gyro, accel_bias_mg=accel)
 
 
 def simulated_segment(g, seed, duration_s=600.0, rate=100.0, lat_deg=45.0):
-    scn = Scenario(lat_deg=lat_deg, lon_deg=30.0, alt_m=150.0, heading_deg=37.0, roll_deg=1.5,
-                   pitch_deg=-2.0, stationary_s=duration_s, boot_s=2.0)
+    scn = Scenario(
+        lat_deg=lat_deg,
+        lon_deg=30.0,
+        alt_m=150.0,
+        heading_deg=37.0,
+        roll_deg=1.5,
+        pitch_deg=-2.0,
+        stationary_s=duration_s,
+        boot_s=2.0,
+    )
     sim = simulate(scn, g, rate, seed)
     rest = sim.segment(sim.stationary_phases()[0])
     trim = int(rate)  # the pipeline's edge trim
-    t, w, f = sim.t_s[rest][trim:-trim], sim.omega_b_rad_s[rest][trim:-trim], sim.f_b_m_s2[rest][trim:-trim]
+    t, w, f = (
+        sim.t_s[rest][trim:-trim],
+        sim.omega_b_rad_s[rest][trim:-trim],
+        sim.f_b_m_s2[rest][trim:-trim],
+    )
     stats = SegmentStats(int(rate), int(2 * rate), sample_period_s=1 / rate)
     stats.add(t, w, f)
     return stats.summary(), sim.truth["stationary_segments"][0], (t, w, f)
@@ -68,7 +109,9 @@ def simulated_segment(g, seed, duration_s=600.0, rate=100.0, lat_deg=45.0):
 def test_covariance_adds_residual_bias_and_truncation_to_the_data():
     s = closed_form(var_w=4e-18, var_f=1e-8)
     cfg = PipelineSettings(gyro_bias_deg_h=0.01, accel_bias_mg=0.1)
-    cov_w, cov_f = measurement_covariances(s, cfg, StreamFacts("SCALED_IMU2", 50.0, 1e-3, 9.80665e-3))
+    cov_w, cov_f = measurement_covariances(
+        s, cfg, StreamFacts("SCALED_IMU2", 50.0, 1e-3, 9.80665e-3)
+    )
     b_g, b_a = 0.01 * DEG_PER_H_TO_RAD_S, 0.1e-3 * STANDARD_GRAVITY_M_S2
     np.testing.assert_allclose(np.diag(cov_w), 4e-18 + b_g**2 + 1e-6 / 3, rtol=1e-12)
     np.testing.assert_allclose(np.diag(cov_f), 1e-8 + b_a**2 + 9.80665e-3**2 / 3, rtol=1e-12)
@@ -80,18 +123,20 @@ def test_covariance_adds_residual_bias_and_truncation_to_the_data():
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_navigation_grade_fix_is_valid_and_its_sigmas_are_honest(seed):
     g = grade("navigation")
-    summary, truth, (t, w, f) = simulated_segment(g, seed)
+    summary, truth, (t, _, _) = simulated_segment(g, seed)
     lm = landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"])
     cfg = PipelineSettings(landmarks=(lm,), alt_m=150.0, **configured(g))
     fix = estimate_fix(summary, cfg, HIGHRES)
     assert fix.valid, fix.reason
     assert fix.reason == "" and fix.sensor_verdict == "navigation grade: latitude and heading"
     # errors within 4 reported sigmas (truth from the simulator's scenario)
-    for err, sigma in [((fix.lat_deg - truth["lat_deg"]), fix.sigma_lat_deg),
-                       ((fix.lon_deg - truth["lon_deg"]), fix.sigma_lon_deg),
-                       (((fix.heading_deg - truth["heading_deg"] + 180) % 360 - 180), fix.sigma_heading_deg),
-                       ((fix.roll_deg - truth["roll_deg"]), fix.sigma_roll_deg),
-                       ((fix.pitch_deg - truth["pitch_deg"]), fix.sigma_pitch_deg)]:
+    for err, sigma in [
+        ((fix.lat_deg - truth["lat_deg"]), fix.sigma_lat_deg),
+        ((fix.lon_deg - truth["lon_deg"]), fix.sigma_lon_deg),
+        (((fix.heading_deg - truth["heading_deg"] + 180) % 360 - 180), fix.sigma_heading_deg),
+        ((fix.roll_deg - truth["roll_deg"]), fix.sigma_roll_deg),
+        ((fix.pitch_deg - truth["pitch_deg"]), fix.sigma_pitch_deg),
+    ]:
         assert abs(err) < 4 * sigma, (err, sigma)
     # NAVIGATION.md lower bound from the angle random walk alone, N / (Omega sqrt(T))
     n_arw = g.gyro_arw_deg_rth * math.pi / 180 / 60  # rad/sqrt(s)
@@ -120,20 +165,32 @@ def test_tactical_grade_finds_heading_but_not_a_usable_position():
     assert abs(heading_err) < 4 * fix.sigma_heading_deg
     assert fix.sigma_north_m > 20e3  # latitude: tens of km
     assert not fix.valid
-    assert fix.reason.startswith("horizontal 1-sigma ") and "exceeds max_sigma_m 5000 m" in fix.reason
+    assert (
+        fix.reason.startswith("horizontal 1-sigma ") and "exceeds max_sigma_m 5000 m" in fix.reason
+    )
     assert fix.sensor_verdict == "tactical: heading only"
 
 
 @settings(max_examples=60, deadline=None)
-@given(lat=st.floats(-80, 80), roll=st.floats(-20, 20), pitch=st.floats(-20, 20),
-       heading=st.floats(0, 359.9), bias=st.sampled_from([None, 15.05, 40.0, 180.0, 1800.0]),
-       with_landmark=st.booleans())
-def test_consumer_mems_is_never_valid_even_with_perfect_data(lat, roll, pitch, heading, bias,
-                                                            with_landmark):
+@given(
+    lat=st.floats(-80, 80),
+    roll=st.floats(-20, 20),
+    pitch=st.floats(-20, 20),
+    heading=st.floats(0, 359.9),
+    bias=st.sampled_from([None, 15.05, 40.0, 180.0, 1800.0]),
+    with_landmark=st.booleans(),
+)
+def test_consumer_mems_is_never_valid_even_with_perfect_data(
+    lat, roll, pitch, heading, bias, with_landmark
+):
     s = closed_form(lat, roll, pitch, heading)
     lms = (landmark(lat, 30.0, heading),) if with_landmark else ()
-    cfg = PipelineSettings(gyro_bias_deg_h=bias, accel_bias_mg=None if bias is None else 20.0,
-                           landmarks=lms, max_sigma_m=1e9)
+    cfg = PipelineSettings(
+        gyro_bias_deg_h=bias,
+        accel_bias_mg=None if bias is None else 20.0,
+        landmarks=lms,
+        max_sigma_m=1e9,
+    )
     fix = estimate_fix(s, cfg, HIGHRES)
     assert not fix.valid
     assert fix.reason.startswith("gyro bias ") and "this IMU cannot find north" in fix.reason
@@ -147,36 +204,46 @@ def test_consumer_mems_data_is_never_valid(seed):
     g = grade("consumer")
     summary, truth, _ = simulated_segment(g, seed, duration_s=120.0, rate=50.0)
     lm = landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"])
-    for cfg in (PipelineSettings(landmarks=(lm,)), PipelineSettings(landmarks=(lm,), **configured(g))):
+    for cfg in (
+        PipelineSettings(landmarks=(lm,)),
+        PipelineSettings(landmarks=(lm,), **configured(g)),
+    ):
         fix = estimate_fix(summary, cfg, HIGHRES)
         assert not fix.valid and "cannot find north" in fix.reason
 
 
 def test_truncated_int16_stream_is_rejected_for_its_resolution():
     g = grade("navigation")
-    summary, truth, (t, w, f) = simulated_segment(g, 7, duration_s=300.0, rate=50.0)
+    _, truth, (t, w, f) = simulated_segment(g, 7, duration_s=300.0, rate=50.0)
     # SCALED_IMU2 as ArduPilot sends it: mrad/s and mG, truncated toward zero
     wq, fq = np.trunc(w / 1e-3) * 1e-3, np.trunc(f / 9.80665e-3) * 9.80665e-3
     stats = SegmentStats(50, 100, sample_period_s=0.02)
     stats.add(t, wq, fq)
     lm = landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"])
-    fix = estimate_fix(stats.summary(), PipelineSettings(landmarks=(lm,), **configured(g)),
-                       StreamFacts("SCALED_IMU2", 50.0, 1e-3, 9.80665e-3))
+    fix = estimate_fix(
+        stats.summary(),
+        PipelineSettings(landmarks=(lm,), **configured(g)),
+        StreamFacts("SCALED_IMU2", 50.0, 1e-3, 9.80665e-3),
+    )
     assert not fix.valid
-    assert fix.reason.startswith("SCALED_IMU2 gyro resolution 1 mrad/s (206 deg/h) is 14x the Earth "
-                                 "rate: use HIGHRES_IMU")
+    assert fix.reason.startswith(
+        "SCALED_IMU2 gyro resolution 1 mrad/s (206 deg/h) is 14x the Earth rate: use HIGHRES_IMU"
+    )
     assert fix.sensor_verdict == "cannot find north"
     assert json.loads(fix.to_json())["valid"] is False  # NaN-free JSON even without a solution
 
 
 def test_earth_rate_removed_by_the_boot_calibration():
     s = closed_form(earth_rate_scale=0.02)
-    cfg = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025,
-                           landmarks=(landmark(45.0, 30.0, 37.0),))
+    cfg = PipelineSettings(
+        gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=(landmark(45.0, 30.0, 37.0),)
+    )
     fix = estimate_fix(s, cfg, HIGHRES)
     assert not fix.valid
-    assert fix.reason.startswith("gyro reads 0.02x the Earth rate at rest: the boot gyro calibration "
-                                 "probably removed it (set INS_GYR_CAL=0)")
+    assert fix.reason.startswith(
+        "gyro reads 0.02x the Earth rate at rest: the boot gyro calibration "
+        "probably removed it (set INS_GYR_CAL=0)"
+    )
     note = "INS_GYR_CAL=1 and the offsets are unknown: the Earth rate may have been removed"
     fix = estimate_fix(closed_form(), cfg, HIGHRES._replace(calibration_note=note))
     assert not fix.valid and fix.reason == note
@@ -184,12 +251,15 @@ def test_earth_rate_removed_by_the_boot_calibration():
 
 def test_turning_or_a_bias_beyond_the_configuration_is_caught():
     s = closed_form(omega_extra=(0.0, 0.0, math.radians(0.5)))  # 0.5 deg/s: a slow steady turn
-    cfg = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025,
-                           landmarks=(landmark(45.0, 30.0, 37.0),))
+    cfg = PipelineSettings(
+        gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=(landmark(45.0, 30.0, 37.0),)
+    )
     fix = estimate_fix(s, cfg, HIGHRES)
     assert not fix.valid
-    assert "x the Earth rate at rest: a bias beyond gyro_bias_deg_h 0.003, or the vehicle was " \
-           "turning" in fix.reason
+    assert (
+        "x the Earth rate at rest: a bias beyond gyro_bias_deg_h 0.003, or the vehicle was "
+        "turning" in fix.reason
+    )
 
 
 def test_each_reason_in_words_most_important_first():
@@ -197,19 +267,38 @@ def test_each_reason_in_words_most_important_first():
     fix = estimate_fix(s, PipelineSettings(), StreamFacts("RAW_IMU", 2.0, 1e-3, 9.80665e-3))
     reasons = fix.reason.split("; ")
     assert reasons[0].startswith("RAW_IMU gyro resolution")
-    assert reasons[1].startswith("gyro bias 180 deg/h (gyro_bias_deg_h not set: assuming consumer "
-                                 "MEMS) is 12x the Earth rate")
+    assert reasons[1].startswith(
+        "gyro bias 180 deg/h (gyro_bias_deg_h not set: assuming consumer "
+        "MEMS) is 12x the Earth rate"
+    )
     assert reasons[2] == "IMU at 2 Hz is too slow (min_rate_hz 10)"
     assert reasons[3] == "rest of 12.0 s is shorter than min_rest_s 30 s"
     assert reasons[4] == "no landmark configured: longitude unknown"
-    assert reasons[5].startswith("horizontal 1-sigma at least ") and "(latitude alone)" in reasons[5]
+    # the gyro error is 14x its reading: a first-order sigma would be meaningless, so it is unknown
+    assert reasons[5] == "horizontal 1-sigma unknown: not within max_sigma_m 5000 m"
+    d = json.loads(fix.to_json())
+    assert d["sigma_lat_deg"] is None and d["sigma_heading_deg"] is None
+    assert d["sigma_roll_deg"] is not None  # the tilt comes from the accelerometers: still known
+
+
+def test_latitude_alone_bounds_the_horizontal_sigma_without_a_landmark():
+    s = closed_form()  # tactical bias: latitude 1-sigma ~ R b / Omega = 106 km
+    fix = estimate_fix(s, PipelineSettings(gyro_bias_deg_h=0.25, accel_bias_mg=0.5), HIGHRES)
+    assert fix.sigma_north_m == pytest.approx(
+        6.36e6 * 0.25 * DEG_PER_H_TO_RAD_S / EARTH_RATE_RAD_S, rel=0.02
+    )
+    assert fix.reason == (
+        "no landmark configured: longitude unknown; horizontal 1-sigma at least "
+        f"{fix.sigma_north_m / 1000:.1f} km (latitude alone) exceeds max_sigma_m 5000 m"
+    )
 
 
 def test_ill_conditioned_landmark_gives_no_longitude():
     s = closed_form()
     lm = landmark(45.0, 30.0, 37.0, azimuth_deg=89.8)
-    fix = estimate_fix(s, PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=(lm,)),
-                       HIGHRES)
+    fix = estimate_fix(
+        s, PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=(lm,)), HIGHRES
+    )
     assert not fix.valid and fix.lon_deg is None
     assert "landmark 'mast'" in fix.reason and "ill-conditioned" in fix.reason
 
@@ -217,19 +306,45 @@ def test_ill_conditioned_landmark_gives_no_longitude():
 def test_fix_fields_follow_the_contract():
     s = closed_form(lat_deg=-33.9, heading_deg=359.95)
     lm = landmark(-33.9, 30.0, 359.95)
-    cfg = PipelineSettings(gyro_bias_deg_h=0.001, accel_bias_mg=0.01, landmarks=(lm,), alt_m=42.0,
-                           lon_method="rhumb_ellipsoid")
+    cfg = PipelineSettings(
+        gyro_bias_deg_h=0.001,
+        accel_bias_mg=0.01,
+        landmarks=(lm,),
+        alt_m=42.0,
+        lon_method="rhumb_ellipsoid",
+    )
     fix = estimate_fix(s, cfg, HIGHRES)
     assert fix.valid, fix.reason
     assert 0.0 <= fix.heading_deg < 360.0 and fix.heading_deg == pytest.approx(359.95, abs=1e-6)
     assert fix.lat_deg == pytest.approx(-33.9, abs=1e-9)
     assert fix.method == "atan2+rhumb_ellipsoid" and fix.alt_m == 42.0 and fix.landmark == "mast"
-    assert (fix.t_start_s, fix.t_end_s, fix.samples, fix.imu_message) == (100.0, 700.0, 60000,
-                                                                          "HIGHRES_IMU")
+    assert (fix.t_start_s, fix.t_end_s, fix.samples, fix.imu_message) == (
+        100.0,
+        700.0,
+        60000,
+        "HIGHRES_IMU",
+    )
     d = json.loads(fix.to_json())
-    for key in ("lat_deg", "lon_deg", "alt_m", "heading_deg", "roll_deg", "pitch_deg", "sigma_lat_deg",
-                "sigma_lon_deg", "sigma_heading_deg", "sigma_north_m", "sigma_east_m", "t_start_s",
-                "t_end_s", "samples", "imu_message", "method", "valid", "reason"):
+    for key in (
+        "lat_deg",
+        "lon_deg",
+        "alt_m",
+        "heading_deg",
+        "roll_deg",
+        "pitch_deg",
+        "sigma_lat_deg",
+        "sigma_lon_deg",
+        "sigma_heading_deg",
+        "sigma_north_m",
+        "sigma_east_m",
+        "t_start_s",
+        "t_end_s",
+        "samples",
+        "imu_message",
+        "method",
+        "valid",
+        "reason",
+    ):
         assert key in d
     assert Fix.from_dict(d) == fix
 
@@ -244,6 +359,7 @@ def test_degenerate_segment_gives_a_fix_record_not_a_crash():
 def test_sensor_verdicts():
     def verdict(bias, lsb=0.0):
         return sensor_verdict(PipelineSettings(gyro_bias_deg_h=bias), StreamFacts("X", 100, lsb))
+
     assert verdict(0.003) == "navigation grade: latitude and heading"
     assert verdict(0.25) == "tactical: heading only"
     assert verdict(8.0) == verdict(None) == verdict(0.003, lsb=1e-3) == "cannot find north"

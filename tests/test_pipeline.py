@@ -1,5 +1,6 @@
-"""The pipeline end to end on simulated truth: segments, fixes, timing, hygiene, batch-split invariance."""
+"""The pipeline end to end on simulated truth: segments, fixes, timing, hygiene, any batch split."""
 
+import itertools
 import math
 
 import numpy as np
@@ -27,8 +28,16 @@ NAV = dict(gyro_bias_deg_h=0.0034, accel_bias_mg=0.026)  # navigation grade, dri
 
 
 def sim_of(rate=200.0, seed=1, g="navigation", vibration=ENGINE, **kw):
-    base = dict(lat_deg=45.0, lon_deg=30.0, alt_m=150.0, heading_deg=37.0, roll_deg=1.5,
-                pitch_deg=-2.0, stationary_s=60.0, boot_s=2.0)
+    base = dict(
+        lat_deg=45.0,
+        lon_deg=30.0,
+        alt_m=150.0,
+        heading_deg=37.0,
+        roll_deg=1.5,
+        pitch_deg=-2.0,
+        stationary_s=60.0,
+        boot_s=2.0,
+    )
     base.update(kw)
     return simulate(Scenario(**base), grade(g), rate, seed, vibration=vibration)
 
@@ -37,9 +46,17 @@ def run(settings_, t, w, f, cuts=(), message="HIGHRES_IMU", lsb=(0.0, 0.0)):
     p = Pipeline(settings_)
     edges = [0, *sorted(set(c for c in cuts if 0 < c < len(t))), len(t)]
     events = []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        events += p.feed(ImuBatch(t[a:b], w[a:b], f[a:b], message=message, gyro_lsb_rad_s=lsb[0],
-                                  accel_lsb_m_s2=lsb[1]))
+    for a, b in itertools.pairwise(edges):
+        events += p.feed(
+            ImuBatch(
+                t[a:b],
+                w[a:b],
+                f[a:b],
+                message=message,
+                gyro_lsb_rad_s=lsb[0],
+                accel_lsb_m_s2=lsb[1],
+            )
+        )
     return p, events + p.finish()
 
 
@@ -75,10 +92,18 @@ def test_imu_batch_checks_and_freezes_its_input():
         Pipeline().feed((t, t, t))
 
 
-@pytest.mark.parametrize("field, value", [("gyro_bias_deg_h", -1.0), ("max_sigma_m", 0.0),
-                                          ("lat_method", "nope"), ("detector_false_alarm", 0.7),
-                                          ("batch_max_blocks", 17), ("edge_trim_s", math.nan),
-                                          ("update_interval_s", -5.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("gyro_bias_deg_h", -1.0),
+        ("max_sigma_m", 0.0),
+        ("lat_method", "nope"),
+        ("detector_false_alarm", 0.7),
+        ("batch_max_blocks", 17),
+        ("edge_trim_s", math.nan),
+        ("update_interval_s", -5.0),
+    ],
+)
 def test_settings_name_the_bad_field(field, value):
     with pytest.raises(ValueError, match=field):
         PipelineSettings(**{field: value})
@@ -88,8 +113,16 @@ def test_one_pipeline_per_stream():
     p = Pipeline()
     p.feed(ImuBatch(np.arange(2.0), np.zeros((2, 3)), np.zeros((2, 3))))
     with pytest.raises(ValueError, match="one pipeline per IMU stream: got SCALED_IMU2"):
-        p.feed(ImuBatch(np.arange(2.0) + 5, np.zeros((2, 3)), np.zeros((2, 3)),
-                        message="SCALED_IMU2", gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3))
+        p.feed(
+            ImuBatch(
+                np.arange(2.0) + 5,
+                np.zeros((2, 3)),
+                np.zeros((2, 3)),
+                message="SCALED_IMU2",
+                gyro_lsb_rad_s=1e-3,
+                accel_lsb_m_s2=9.80665e-3,
+            )
+        )
 
 
 # ----------------------------------------------------------------------------- behaviour
@@ -110,7 +143,9 @@ def test_taxi_rest_drive_off_segments_and_fix_timing(taxi_rest_drive_off):
     assert abs(seg.rest_start_t_s - rest.t_start_s) < 0.6  # braking tail: a few cm/s^2
     delay = seg.rest_end_t_s - go.t_start_s
     assert 0.0 < delay < 0.1, delay  # = MotionStarted, engine vibration on
-    assert [e.t_s for e in of(events, MotionStarted) if e.t_s > rest.t_start_s] == [seg.rest_end_t_s]
+    assert [e.t_s for e in of(events, MotionStarted) if e.t_s > rest.t_start_s] == [
+        seg.rest_end_t_s
+    ]
     # used samples: edges trimmed by edge_trim_s, never outside the true rest
     assert rest.t_start_s < seg.used_start_t_s <= seg.rest_start_t_s + 1.0 + 1e-9
     assert seg.used_end_t_s == pytest.approx(seg.rest_end_t_s - 1.0, abs=0.01)
@@ -127,19 +162,35 @@ def test_taxi_rest_drive_off_segments_and_fix_timing(taxi_rest_drive_off):
 
 
 def test_navigation_grade_stream_gives_a_valid_fix_within_its_sigmas():
-    sim = sim_of(rate=50.0, seed=3, vibration=Vibration(37.3, (0.5, 0.5, 1.0), (0.01, 0.01, 0.005)),
-                 stationary_s=600.0, taxi_s=10.0, drive_off_s=2.0)
+    sim = sim_of(
+        rate=50.0,
+        seed=3,
+        vibration=Vibration(37.3, (0.5, 0.5, 1.0), (0.01, 0.01, 0.005)),
+        stationary_s=600.0,
+        taxi_s=10.0,
+        drive_off_s=2.0,
+    )
     truth = sim.truth["stationary_segments"][0]
     g = Geodesic.WGS84.Direct(truth["lat_deg"], truth["lon_deg"], 20.0, 15e3)
-    lm = Landmark("mast", math.radians(g["lat2"]), math.radians(g["lon2"]),
-                  math.radians(20.0 - truth["heading_deg"]), math.radians(0.01))
+    lm = Landmark(
+        "mast",
+        math.radians(g["lat2"]),
+        math.radians(g["lon2"]),
+        math.radians(20.0 - truth["heading_deg"]),
+        math.radians(0.01),
+    )
     g_nav = grade("navigation")
     cfg = PipelineSettings(
-        landmarks=(lm,), update_interval_s=60.0, alt_m=150.0,
-        gyro_bias_deg_h=math.hypot(g_nav.gyro_bias_deg_h,
-                                   gm_sigma_from_bias_instability(g_nav.gyro_bias_instability_deg_h)),
-        accel_bias_mg=math.hypot(g_nav.accel_bias_mg,
-                                 gm_sigma_from_bias_instability(g_nav.accel_bias_instability_mg)))
+        landmarks=(lm,),
+        update_interval_s=60.0,
+        alt_m=150.0,
+        gyro_bias_deg_h=math.hypot(
+            g_nav.gyro_bias_deg_h, gm_sigma_from_bias_instability(g_nav.gyro_bias_instability_deg_h)
+        ),
+        accel_bias_mg=math.hypot(
+            g_nav.accel_bias_mg, gm_sigma_from_bias_instability(g_nav.accel_bias_instability_mg)
+        ),
+    )
     _, events = run(cfg, sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2, cuts=range(0, 40000, 4096))
     final = [e.fix for e in of(events, FixUpdate) if e.final and e.fix.samples > 20000]
     assert len(final) == 1
@@ -154,8 +205,13 @@ def test_navigation_grade_stream_gives_a_valid_fix_within_its_sigmas():
 def test_consumer_imu_is_never_valid_through_the_pipeline():
     sim = sim_of(rate=50.0, seed=2, g="consumer", stationary_s=90.0, taxi_s=6.0)
     truth = sim.truth["stationary_segments"][0]
-    lm = Landmark("mast", math.radians(truth["lat_deg"] + 0.1), math.radians(truth["lon_deg"]),
-                  math.radians(-truth["heading_deg"]), math.radians(0.01))
+    lm = Landmark(
+        "mast",
+        math.radians(truth["lat_deg"] + 0.1),
+        math.radians(truth["lon_deg"]),
+        math.radians(-truth["heading_deg"]),
+        math.radians(0.01),
+    )
     for cfg in (PipelineSettings(landmarks=(lm,)), PipelineSettings(landmarks=(lm,), **NAV)):
         _, events = run(cfg, sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2)
         fixes = of(events, FixUpdate)
@@ -245,13 +301,22 @@ def test_memory_is_bounded_over_a_long_rest():
         p.feed(ImuBatch(t, w, f))
         run_ = p._run
         seg = run_.seg
-        sizes.append((seg.fifo.size, seg.stats._buf.shape[0], len(seg.stats._complete),
-                      len(run_.detector._ring), run_.recent.size))
+        sizes.append(
+            (
+                seg.fifo.size,
+                seg.stats._buf.shape[0],
+                len(seg.stats._complete),
+                len(run_.detector._ring),
+                run_.recent.size,
+            )
+        )
     fifo, buf, blocks, ring, recent = (max(s[i] for s in sizes) for i in range(5))
     assert fifo <= 100 + 512 and buf <= 100 + 3 * 200 + 512 and blocks < 64 and ring <= 240
     assert recent == 0
     # nothing grows with the segment: the second half never exceeds the first
-    assert [max(s[i] for s in sizes[9:]) <= max(s[i] for s in sizes[:9]) for i in range(4)] == [True] * 4
+    assert [max(s[i] for s in sizes[9:]) <= max(s[i] for s in sizes[:9]) for i in range(4)] == [
+        True
+    ] * 4
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -272,3 +337,18 @@ def test_any_batch_split_gives_identical_events(data, taxi_rest_drive_off):
     p, split = run(cfg, t, w, f, cuts=cuts)
     assert canon(split) == canon(whole)
     assert len(of(whole, FixUpdate)) >= 5 and p.counters.samples_nonfinite == 1
+
+
+def test_live_service_batches_of_one_sample_give_the_replay_events(taxi_rest_drive_off):
+    """Every sample its own batch (the per-sample path end to end) against one big batch."""
+    sim = taxi_rest_drive_off
+    n = 9000
+    t, w, f = sim.t_s[:n].copy(), sim.omega_b_rad_s[:n].copy(), sim.f_b_m_s2[:n].copy()
+    w[3500, 0] = np.nan
+    t[6000:] += 1.0
+    cfg = PipelineSettings(min_rest_s=5.0, update_interval_s=1.5, **NAV)
+    _, whole = run(cfg, t, w, f)
+    _, single = run(cfg, t, w, f, cuts=range(1, n))
+    assert canon(single) == canon(whole)
+    kinds = {type(e).__name__ for e in whole}
+    assert kinds == {"StateChanged", "MotionStarted", "FixUpdate", "SegmentEnded"}

@@ -1,5 +1,6 @@
-"""Segment statistics: the Tukey mean against its closed form, vibration leakage, batch-means calibration."""
+"""Segment statistics: the Tukey mean, vibration leakage, calibration of the batch-means sigma."""
 
+import itertools
 import math
 
 import numpy as np
@@ -21,7 +22,7 @@ def tukey_weights(n: int, taper: int) -> np.ndarray:
 
 def feed(stats: SegmentStats, t, x, cuts=()) -> None:
     edges = [0, *sorted(c for c in cuts if 0 < c < len(t)), len(t)]
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         stats.add(t[a:b], x[a:b, :3], x[a:b, 3:])
 
 
@@ -43,7 +44,14 @@ def test_windows_are_what_the_docstrings_say():
 def test_tukey_mean_matches_closed_form_for_any_split(n, taper, block, cuts, seed):
     rng = np.random.default_rng(seed)
     t = np.arange(n) * 0.01
-    x = rng.standard_normal((n, 6)) * [1e-5, 2e-5, 3e-5, 0.01, 0.02, 0.03] + [7e-5, 0, -5e-5, 0.1, 0.2, -9.8]
+    x = rng.standard_normal((n, 6)) * [1e-5, 2e-5, 3e-5, 0.01, 0.02, 0.03] + [
+        7e-5,
+        0,
+        -5e-5,
+        0.1,
+        0.2,
+        -9.8,
+    ]
     whole = SegmentStats(taper, block, sample_period_s=0.01, max_blocks=16, min_blocks=4)
     feed(whole, t, x)
     split = SegmentStats(taper, block, sample_period_s=0.01, max_blocks=16, min_blocks=4)
@@ -86,7 +94,11 @@ def test_vibration_does_not_leak_into_the_tapered_mean():
 
 
 def _calibration(
-    gm_sigma: float, gm_tau_s: float, seeds: int = 150, rate: float = 10.0, duration_s: float = 240.0
+    gm_sigma: float,
+    gm_tau_s: float,
+    seeds: int = 150,
+    rate: float = 10.0,
+    duration_s: float = 240.0,
 ) -> tuple[float, float]:
     """(reported sigma / scatter of the means, the same for a white-noise estimator)."""
     n = int(duration_s * rate)
@@ -176,4 +188,6 @@ def test_bad_input_is_a_clear_error():
     with pytest.raises(ValueError, match="max_blocks"):
         SegmentStats(10, 10, sample_period_s=0.01, max_blocks=7)
     with pytest.raises(ValueError, match=r"omega \(n, 3\)"):
-        SegmentStats(10, 10, sample_period_s=0.01).add(np.zeros(3), np.zeros((3, 2)), np.zeros((3, 3)))
+        SegmentStats(10, 10, sample_period_s=0.01).add(
+            np.zeros(3), np.zeros((3, 2)), np.zeros((3, 3))
+        )

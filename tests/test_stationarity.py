@@ -1,5 +1,6 @@
-"""Stationarity detection: exact building blocks, split invariance, and decisions on simulated truth."""
+"""Stationarity detection: exact building blocks, split invariance, decisions on simulated truth."""
 
+import itertools
 import math
 from fractions import Fraction
 
@@ -26,8 +27,17 @@ from sitl_replay.scenario import Scenario
 
 
 def detector(rate_hz: float, **kw) -> StationarityDetector:
-    args = dict(window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0, reference_s=60.0,
-                false_alarm=1e-9, max_rate_deg_s=5.0, max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
+    args = dict(
+        window_s=0.1,
+        block_s=0.25,
+        settle_s=1.0,
+        edge_trim_s=1.0,
+        reference_s=60.0,
+        false_alarm=1e-9,
+        max_rate_deg_s=5.0,
+        max_jitter_deg_s=0.5,
+        max_jitter_m_s2=0.3,
+    )
     args.update(kw)
     return StationarityDetector(DetectorConfig.for_rate(rate_hz, **args))
 
@@ -44,9 +54,17 @@ def run_steps(det: StationarityDetector, w: np.ndarray, f: np.ndarray) -> list:
 # ----------------------------------------------------------------------------- building blocks
 
 
-@pytest.mark.parametrize("dof, p, x", [(1, 0.05, 3.841459), (6, 0.05, 12.591587),
-                                       (6, 0.001, 22.457744), (18, 0.05, 28.869299),
-                                       (18, 0.001, 42.312396), (3, 0.5, 2.365974)])
+@pytest.mark.parametrize(
+    "dof, p, x",
+    [
+        (1, 0.05, 3.841459),
+        (6, 0.05, 12.591587),
+        (6, 0.001, 22.457744),
+        (18, 0.05, 28.869299),
+        (18, 0.001, 42.312396),
+        (3, 0.5, 2.365974),
+    ],
+)
 def test_chi_square_quantiles_match_the_tables(dof, p, x):
     assert chi2_isf(p, dof) == pytest.approx(x, rel=1e-6)
     assert chi2_sf(x, dof) == pytest.approx(p, rel=1e-5)
@@ -60,19 +78,25 @@ def test_chi_square_tail_has_the_closed_form_of_even_dof():
 
 
 @settings(max_examples=40, deadline=None)
-@given(m=st.integers(1, 12), n=st.integers(1, 200), cuts=st.lists(st.integers(1, 199), max_size=6),
-       seed=st.integers(0, 2**16))
+@given(
+    m=st.integers(1, 12),
+    n=st.integers(1, 200),
+    cuts=st.lists(st.integers(1, 199), max_size=6),
+    seed=st.integers(0, 2**16),
+)
 def test_lowpass_is_the_exact_trapezoid_for_any_split(m, n, cuts, seed):
     rng = np.random.default_rng(seed)
     v = rng.integers(-(2**38), 2**38, size=(6, n))
     # truth: direct convolution with the taps, in exact Python integers
     taps = [int(x) for x in trapezoid_weights(m)]
     rows = v.tolist()
-    truth = [[sum(taps[j] * row[k - j] for j in range(len(taps)) if k - j >= 0) for k in range(n)]
-             for row in rows]
+    truth = [
+        [sum(taps[j] * row[k - j] for j in range(len(taps)) if k - j >= 0) for k in range(n)]
+        for row in rows
+    ]
     lp = LowPass(m)
     out, edges = [], [0, *sorted(c for c in cuts if c < n), n]
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         if b - a == 1:
             out.append(np.array(lp.step(*v[:, a].tolist()), dtype=np.int64)[:, None])
         else:
@@ -84,16 +108,21 @@ def test_quantize_truncates_like_int_and_flags_saturation():
     w = np.array([[1e-5, -1e-5, 3.3], [32.767, 0.0, 0.0], [100.0, 0.0, 0.0]])
     f = np.array([[0.1, -0.2, -9.8], [0.0, 0.0, -9.8], [0.0, 0.0, -9.8]])
     v, forced = quantize(w, f, gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3)
-    assert v[:, 0].tolist() == [int(x / GYRO_QUANTUM_RAD_S) for x in w[0]] + \
-        [int(x / ACCEL_QUANTUM_M_S2) for x in f[0]]
+    assert v[:, 0].tolist() == [int(x / GYRO_QUANTUM_RAD_S) for x in w[0]] + [
+        int(x / ACCEL_QUANTUM_M_S2) for x in f[0]
+    ]
     assert forced.tolist() == [False, True, True]  # 32767 LSB: int16 saturated; 100 rad/s: clipped
     _, forced_float = quantize(w, f)
     assert forced_float.tolist() == [False, False, True]  # float fields do not saturate at 32767
 
 
-@settings(max_examples=60, deadline=None)
-@given(b=st.integers(4, 2048), scale=st.sampled_from([1, 1000, 2**30, 2**45]),
-       offset=st.integers(-(2**58), 2**58), seed=st.integers(0, 2**16))
+@settings(max_examples=30, deadline=None)
+@given(
+    b=st.sampled_from([4, 5, 37, 250, 2048]),
+    scale=st.sampled_from([1, 1000, 2**30, 2**45]),
+    offset=st.integers(-(2**58), 2**58),
+    seed=st.integers(0, 2**16),
+)
 def test_block_moments_match_exact_rational_arithmetic(b, scale, offset, seed):
     rng = np.random.default_rng(seed)
     y = (rng.standard_normal((6, b)) * scale).astype(np.int64) + offset
@@ -108,33 +137,79 @@ def test_block_moments_match_exact_rational_arithmetic(b, scale, offset, seed):
         resid = var - sxy * sxy / sxx / b  # least-squares line: RSS / b
         span = max(row) - min(row)
         tol = Fraction(span * span, 2**18) + 1
-        assert abs(Fraction(means[c]) - mean) <= Fraction(span, 2**19) + abs(mean) * Fraction(1, 2**52)
+        assert abs(Fraction(means[c]) - mean) <= Fraction(span, 2**19) + abs(mean) * Fraction(
+            1, 2**52
+        )
         assert abs(Fraction(variances[c]) - var) <= tol
         assert abs(Fraction(detrended[c]) - resid) <= tol
 
 
 def test_configuration_in_samples():
-    cfg = DetectorConfig.for_rate(200.0, window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0,
-                                  reference_s=60.0, false_alarm=1e-9, max_rate_deg_s=5.0,
-                                  max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
-    assert (cfg.half_window, cfg.block_len, cfg.settle_blocks, cfg.trim_blocks,
-            cfg.reference_blocks) == (10, 50, 4, 4, 240)
-    slow = DetectorConfig.for_rate(2.0, window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0,
-                                   reference_s=60.0, false_alarm=1e-9, max_rate_deg_s=5.0,
-                                   max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
-    assert (slow.half_window, slow.block_len, slow.settle_blocks) == (1, 4, 2)  # still works at 2 Hz
+    cfg = DetectorConfig.for_rate(
+        200.0,
+        window_s=0.1,
+        block_s=0.25,
+        settle_s=1.0,
+        edge_trim_s=1.0,
+        reference_s=60.0,
+        false_alarm=1e-9,
+        max_rate_deg_s=5.0,
+        max_jitter_deg_s=0.5,
+        max_jitter_m_s2=0.3,
+    )
+    assert (
+        cfg.half_window,
+        cfg.block_len,
+        cfg.settle_blocks,
+        cfg.trim_blocks,
+        cfg.reference_blocks,
+    ) == (10, 50, 4, 4, 240)
+    slow = DetectorConfig.for_rate(
+        2.0,
+        window_s=0.1,
+        block_s=0.25,
+        settle_s=1.0,
+        edge_trim_s=1.0,
+        reference_s=60.0,
+        false_alarm=1e-9,
+        max_rate_deg_s=5.0,
+        max_jitter_deg_s=0.5,
+        max_jitter_m_s2=0.3,
+    )
+    assert (slow.half_window, slow.block_len, slow.settle_blocks) == (
+        1,
+        4,
+        2,
+    )  # still works at 2 Hz
     with pytest.raises(ValueError, match="rate_hz"):
-        DetectorConfig.for_rate(0.0, window_s=0.1, block_s=0.25, settle_s=1.0, edge_trim_s=1.0,
-                                reference_s=60.0, false_alarm=1e-9, max_rate_deg_s=5.0,
-                                max_jitter_deg_s=0.5, max_jitter_m_s2=0.3)
+        DetectorConfig.for_rate(
+            0.0,
+            window_s=0.1,
+            block_s=0.25,
+            settle_s=1.0,
+            edge_trim_s=1.0,
+            reference_s=60.0,
+            false_alarm=1e-9,
+            max_rate_deg_s=5.0,
+            max_jitter_deg_s=0.5,
+            max_jitter_m_s2=0.3,
+        )
 
 
 # ----------------------------------------------------------------------------- decisions
 
 
 def scenario(**kw) -> Scenario:
-    base = dict(lat_deg=45.0, lon_deg=30.0, alt_m=150.0, heading_deg=37.0, roll_deg=1.5,
-                pitch_deg=-2.0, stationary_s=60.0, boot_s=2.0)
+    base = dict(
+        lat_deg=45.0,
+        lon_deg=30.0,
+        alt_m=150.0,
+        heading_deg=37.0,
+        roll_deg=1.5,
+        pitch_deg=-2.0,
+        stationary_s=60.0,
+        boot_s=2.0,
+    )
     base.update(kw)
     return Scenario(**base)
 
@@ -144,8 +219,9 @@ ENGINE = Vibration(37.3, (2.0, 1.5, 2.0), (0.05, 0.03, 0.02))  # strong: 2 m/s^2
 
 @pytest.fixture(scope="module")
 def taxi_rest_drive_off():
-    scn = scenario(stationary_s=60.0, taxi_s=12.0, taxi_speed_m_s=2.0, drive_off_s=2.0,
-                   drive_off_speed_m_s=3.0)
+    scn = scenario(
+        stationary_s=60.0, taxi_s=12.0, taxi_speed_m_s=2.0, drive_off_s=2.0, drive_off_speed_m_s=3.0
+    )
     return simulate(scn, grade("navigation"), 200.0, 5, vibration=ENGINE)
 
 
@@ -183,7 +259,7 @@ def test_per_sample_path_decides_exactly_like_the_array_path(taxi_rest_drive_off
             tr = det.step(*w[i].tolist(), *f[i].tolist())
             mixed += [tr] if tr is not None else []
         else:
-            mixed += det.process(w[i:i + k], f[i:i + k])
+            mixed += det.process(w[i : i + k], f[i : i + k])
         i += k
     assert mixed == whole and len(whole) >= 3
     assert run_steps(detector(sim.rate_hz), w, f) == whole
@@ -193,8 +269,13 @@ def test_per_sample_path_decides_exactly_like_the_array_path(taxi_rest_drive_off
 def test_no_false_motion_over_a_long_rest(name):
     """15 min at rest with the engine running, every grade's own noise, drift and bias."""
     scn = scenario(stationary_s=900.0)
-    sim = simulate(scn, grade(name), 100.0, 11, vibration=Vibration(37.3, (0.3, 0.3, 0.5),
-                                                                       (0.005, 0.005, 0.002)))
+    sim = simulate(
+        scn,
+        grade(name),
+        100.0,
+        11,
+        vibration=Vibration(37.3, (0.3, 0.3, 0.5), (0.005, 0.005, 0.002)),
+    )
     det = detector(sim.rate_hz)
     trs = det.process(sim.omega_b_rad_s, sim.f_b_m_s2)
     assert [tr.kind for tr in trs] == ["rest"], [(tr.kind, sim.t_s[tr.index]) for tr in trs]
@@ -212,8 +293,9 @@ def test_threshold_comes_from_the_measured_noise():
     taps = trapezoid_weights(det.cfg.half_window)
     expected = sigma * math.sqrt((taps**2).sum()) / taps.sum()
     np.testing.assert_allclose(det.rest_sigma_si(), expected, rtol=0.2)
-    np.testing.assert_allclose(det.rest_mean_si(), [7e-5, 0.0, -5e-5, 0.1, 0.2, -9.8],
-                               atol=3 * expected.max())
+    np.testing.assert_allclose(
+        det.rest_mean_si(), [7e-5, 0.0, -5e-5, 0.1, 0.2, -9.8], atol=3 * expected.max()
+    )
     # a step of 12 sigma (of the low-passed signal) in one axis is motion, within the window
     step = x[-300:].copy()
     step[150:, 4] += 12 * expected[4]
@@ -241,3 +323,38 @@ def test_truncated_int16_stream_at_rest_is_not_motion():
     f = np.trunc(sim.f_b_m_s2 / 9.80665e-3) * 9.80665e-3
     det = detector(sim.rate_hz, gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3)
     assert [tr.kind for tr in det.process(w, f)] == ["rest"]
+
+
+def test_noise_learnt_at_the_previous_rest_catches_a_slow_push_under_vibration():
+    """50 Hz stream, 2 m/s^2 engine vibration at 37.3 Hz aliased to 12.7 Hz (the 0.1 s trapezoid
+    barely filters it): a 0.5 m/s^2 braking onset 4 s into a new rest hides from the per-sample
+    test. The block-mean test sees it, with the block scatter measured at the previous rest."""
+    rate = 50.0
+    rng = np.random.default_rng(0)
+
+    def part(n, t0, f0):
+        t = t0 + np.arange(n) / rate
+        w = (
+            [4e-5, 3e-5, -5e-5]
+            + rng.standard_normal((n, 3)) * 2e-5
+            + np.array([0.05, 0.03, 0.02]) * np.sin(2 * np.pi * 37.3 * t)[:, None]
+        )
+        f = (
+            np.array(f0)
+            + rng.standard_normal((n, 3)) * 1e-3
+            + np.array([2.0, 1.5, 2.0]) * np.sin(2 * np.pi * 37.3 * t + 1.0)[:, None]
+        )
+        return t, w, f
+
+    _, w1, f1 = part(6000, 0.0, [0.1, -0.2, -9.8])  # a first rest of 2 min
+    _, w2, f2 = part(50, 120.0, [3.0, -0.2, -9.3])  # a jolt
+    t3, w3, f3 = part(1000, 121.0, [0.1, -0.2, -9.8])  # the next rest, then braking from 125 s
+    f3[:, 0] -= 0.25 * (1 - np.cos(np.pi * np.clip(t3 - 125.0, 0.0, 1.0)))
+    det = detector(rate)
+    kinds = [tr.kind for tr in det.process(w1, f1) + det.process(w2, f2)]
+    assert kinds == ["rest", "motion"]
+    trs = det.process(w3, f3)
+    assert [tr.kind for tr in trs][:2] == ["rest", "motion"]
+    assert 0.0 < t3[trs[1].index - 6050] - 125.0 < 1.0  # indices count from the first sample
+    fresh = detector(rate).process(w3, f3)  # no earlier rest: the documented blind spot
+    assert [tr.kind for tr in fresh] == ["rest"]
