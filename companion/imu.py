@@ -142,12 +142,15 @@ class ImuIngest:
                 continue
             if self.system_id is None:
                 self.system_id = int(a["_sysid"][0])
-            a = a[a["_sysid"] == self.system_id]
+            mine = a["_sysid"] == self.system_id
+            if not mine.all():  # copying a structured array is the costly part: only when needed
+                a = a[mine]
             ids = a["id"] if "id" in a.dtype.names else np.zeros(a.shape[0], np.uint8)
-            groups = np.unique(np.stack([a["_compid"].astype(np.int64), ids.astype(np.int64)]), axis=1)
-            for compid, imu_id in groups.T.tolist():
-                sel = a[(a["_compid"] == compid) & (ids == imu_id)]
-                key = self._key(message, self.system_id, compid, imu_id)
+            group = a["_compid"].astype(np.int64) * 256 + ids  # one stream per component and IMU id
+            present = np.unique(group).tolist()
+            for g in present:
+                sel = a if len(present) == 1 else a[group == g]
+                key = self._key(message, self.system_id, g // 256, g % 256)
                 stream = self.streams.setdefault(key, _Stream(key))
                 out.extend(self._ingest(stream, sel))
         # Streams still waiting for parameters are released once the parameters arrive.
@@ -204,11 +207,13 @@ class ImuIngest:
         if stream.key.message == "HIGHRES_IMU":
             upd = a["fields_updated"].astype(np.int64)
             stale = (upd != 0) & ((upd & HIGHRES_IMU_BITS) != HIGHRES_IMU_BITS)
-            stream.counters.stale += int(np.count_nonzero(stale))
-            a = a[~stale]
+            n_stale = int(np.count_nonzero(stale))
+            if n_stale:
+                stream.counters.stale += n_stale
+                a = a[~stale]
         out = []
         for epoch, idx, t_s in self._clock(stream, a):
-            rows = a[idx]
+            rows = a if idx.shape[0] == a.shape[0] else a[idx]
             w = np.stack([rows["xgyro"], rows["ygyro"], rows["zgyro"]], axis=1).astype(np.float64)
             f = np.stack([rows["xacc"], rows["yacc"], rows["zacc"]], axis=1).astype(np.float64)
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)

@@ -1,0 +1,106 @@
+"""IMU ingestion: units, stream separation, clock wraps, duplicates, reboots and gyro offsets."""
+
+import numpy as np
+import pytest
+
+from companion.imu import ImuIngest, best_stream, offset_param_names
+from companion.wire.reader import decoded_dtype
+
+
+def rows(name, n, *, t0=0, dt=10, sysid=1, compid=1, **fields):
+    a = np.zeros(n, dtype=decoded_dtype(name))
+    clock = "time_boot_ms" if "time_boot_ms" in a.dtype.names else "time_usec"
+    a[clock] = t0 + dt * np.arange(n)
+    a["_sysid"], a["_compid"] = sysid, compid
+    a["_log_usec"] = 1_700_000_000_000_000 + 10_000 * np.arange(n)
+    for k, v in fields.items():
+        a[k] = v
+    return a
+
+
+def params(sysid=1, **values):
+    a = np.zeros(len(values), dtype=decoded_dtype("PARAM_VALUE"))
+    a["_sysid"] = sysid
+    a["param_id"] = [k.encode() for k in values]
+    a["param_value"] = list(values.values())
+    return a
+
+
+def collect(out):
+    return {key.label(): batch for key, _, batch in out}
+
+
+def test_int16_units_and_float_units():
+    ing = ImuIngest()
+    out = ing.feed(
+        {
+            "PARAM_VALUE": params(INS_GYR_CAL=0.0),
+            "SCALED_IMU2": rows("SCALED_IMU2", 5, xgyro=3, zacc=-1000),
+            "HIGHRES_IMU": rows("HIGHRES_IMU", 5, dt=10_000, xgyro=1e-4, zacc=-9.8),
+        }
+    )
+    got = collect(out)
+    s2 = got["SCALED_IMU2 from system 1/1"]
+    assert s2.omega_b_rad_s[0, 0] == pytest.approx(3e-3) and s2.f_b_m_s2[0, 2] == pytest.approx(-9.80665)
+    assert s2.gyro_lsb_rad_s == 1e-3 and s2.t_s[1] - s2.t_s[0] == pytest.approx(0.01)
+    hr = got["HIGHRES_IMU from system 1/1"]
+    assert hr.omega_b_rad_s[0, 0] == pytest.approx(1e-4, rel=1e-6) and hr.gyro_lsb_rad_s == 0.0
+    assert best_stream(ing.streams).message == "HIGHRES_IMU"
+    assert best_stream(ing.streams, "SCALED_IMU2").message == "SCALED_IMU2"
+
+
+def test_streams_are_never_mixed_and_other_systems_ignored():
+    ing = ImuIngest()
+    a = np.concatenate(
+        [
+            rows("HIGHRES_IMU", 4, dt=10_000, id=0),
+            rows("HIGHRES_IMU", 4, dt=10_000, id=1),
+            rows("HIGHRES_IMU", 4, dt=10_000, sysid=7),
+        ]
+    )
+    out = ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0), "HIGHRES_IMU": a})
+    labels = sorted(collect(out))
+    assert labels == ["HIGHRES_IMU from system 1/1", "HIGHRES_IMU id 1 from system 1/1"]
+    assert all(len(b) == 4 for _, _, b in out)
+
+
+def test_clock_duplicates_backward_wrap_and_reboot():
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0)})
+    t = np.array([100, 110, 110, 105, 120, 2**32 - 20, 2**32 - 10, 0, 10], dtype=np.int64)
+    a = rows("SCALED_IMU", t.size)
+    a["time_boot_ms"] = t % 2**32
+    out = ing.feed({"SCALED_IMU": a})
+    (batch,) = [b for _, _, b in out]
+    c = next(iter(ing.streams.values())).counters
+    assert c.duplicates == 1 and c.backward == 1
+    # the jump 120 ms -> 49.7 days is kept as a (huge) gap; the uint32 wrap after it is unwrapped
+    assert c.wraps == 1
+    assert np.all(np.diff(batch.t_s) > 0)
+    assert batch.t_s[-1] == pytest.approx((2**32 + 10) / 1e3)
+    # a backward step of more than 2 s is a reboot: a new epoch starts
+    later = rows("SCALED_IMU", 3, t0=500)
+    out = ing.feed({"SCALED_IMU": later})
+    assert {epoch for _, epoch, _ in out} == {1}
+    assert next(iter(ing.streams.values())).counters.reboots == 1
+
+
+def test_boot_gyro_offsets_are_added_back_once_known():
+    ing = ImuIngest()
+    held = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 10, dt=10_000, xgyro=0.0)})
+    assert held == []  # waiting for INS_GYR_CAL / INS_GYROFFS_*
+    names = offset_param_names(0)
+    out = ing.feed(
+        {"PARAM_VALUE": params(INS_GYR_CAL=1.0, **{names[0]: 5e-5, names[1]: -2e-5, names[2]: 1e-5})}
+    )
+    (batch,) = [b for _, _, b in out]
+    np.testing.assert_allclose(batch.omega_b_rad_s[0], [5e-5, -2e-5, 1e-5], rtol=1e-6)
+    assert "added back" in next(iter(ing.streams.values())).note
+
+
+def test_unknown_offsets_are_reported_after_the_wait():
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=1.0)})
+    out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 4000, dt=10_000)})  # 40 s > the 30 s wait
+    assert out and "cannot be undone" in out[0][2].calibration_note
+    assert offset_param_names(1) == ("INS_GYR2OFFS_X", "INS_GYR2OFFS_Y", "INS_GYR2OFFS_Z")
