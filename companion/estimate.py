@@ -88,6 +88,11 @@ def sensor_verdict(settings: PipelineSettings, stream: StreamFacts) -> str:
     return "tactical: heading only"
 
 
+def _times(ratio: float) -> str:
+    """12x, 0.53x: two significant figures, never an exponent."""
+    return f"{ratio:.0f}x" if ratio >= 10 else f"{ratio:.2g}x"
+
+
 def _metres(x: float) -> str:
     if not math.isfinite(x):
         return "unknown"
@@ -107,13 +112,13 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
             f"is {lsb / EARTH_RATE_RAD_S:.0f}x the Earth rate: use HIGHRES_IMU"
         )
     bias = gyro_bias_rad_s(settings)
-    if bias >= EARTH_RATE_RAD_S:
-        resolves = False
+    if bias >= NO_NORTH_RATIO * EARTH_RATE_RAD_S:  # the same line as sensor_verdict draws
+        resolves = resolves and bias < EARTH_RATE_RAD_S
         assumed = ("" if settings.gyro_bias_deg_h is not None
                    else " (gyro_bias_deg_h not set: assuming consumer MEMS)")
         reasons.append(
             f"gyro bias {bias / DEG_PER_H_TO_RAD_S:.3g} deg/h{assumed} is "
-            f"{bias / EARTH_RATE_RAD_S:.0f}x the Earth rate: this IMU cannot find north"
+            f"{_times(bias / EARTH_RATE_RAD_S)} the Earth rate: this IMU cannot find north"
         )
     if not stream.rate_hz >= settings.min_rate_hz:
         reasons.append(f"IMU at {stream.rate_hz:.3g} Hz is too slow "

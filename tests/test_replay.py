@@ -131,7 +131,6 @@ def test_each_grade_and_message_errors_within_four_reported_sigmas(logs, grade, 
         assert "resolution" in fix.reason and "14x the Earth rate" in fix.reason
     if grade in ("consumer", "industrial"):
         assert fix.sensor_verdict == "cannot find north"
-    if grade == "consumer":
         assert "cannot find north" in fix.reason
     if grade == "tactical":
         assert fix.sigma_heading_deg < 3.0 and fix.sigma_north_m > 10e3  # heading yes, position no
