@@ -1,0 +1,459 @@
+"""`companion run`: one supervisor loop joining the MAVLink link, the IMU ingestion and pipeline
+of `companion replay`, the injector, Zenoh and the state file, until SIGINT/SIGTERM.
+
+Everything runs in this loop on the monotonic clock (Zenoh's own threads aside); the estimate
+itself runs only on the IMU message clock, so a live stream and its tlog give identical fixes.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import dataclasses
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from companion.config import Config, pipeline_settings
+from companion.fix import Fix
+from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream, offset_param_names
+from companion.pipeline import (
+    FixUpdate,
+    ImuBatch,
+    MotionStarted,
+    Pipeline,
+    SegmentEnded,
+    StateChanged,
+)
+from companion.service.bus import BusError, BusSettings, FixBus
+from companion.service.inject import InjectEvent, Injector, InjectOutput, InjectSettings
+from companion.service.link import AutopilotLink, LinkError, LinkSettings, MavlinkLink
+from companion.service.statefile import StateFile
+
+log = logging.getLogger(__name__)
+
+# One poll collects this long (wall) before parsing and acting on it: 1 kHz then costs ~4 % of a
+# core (0.05 s: ~6 %; bench/bench_live.py), and it is short enough for signals (stop < 2 s) and
+# 5 Hz GPS_INPUT. What a poll sends is decided after all of its samples went through the
+# pipeline, so no GPS_INPUT leaves once the sample that shows motion has arrived.
+POLL_S = 0.1
+# IMU time, from the first IMU sample, during which every stream present is looked at before
+# the best one is chosen; its samples are kept, so the chosen pipeline starts at the start.
+STREAM_SELECT_S = 1.0
+# A fix is republished this often (wall) while fixed, and a restored one until a new fix.
+FIX_REPUBLISH_S = 5.0
+# PARAM_REQUEST_READ for the boot gyro calibration: tries per connection and their spacing.
+PARAM_TRIES = 3
+PARAM_RETRY_S = 2.0
+# ArduPilot's INS_GYR_CAL and the offsets of IMU0..2 (MAVLINK.md, IMU messages).
+GYRO_PARAMS = (
+    "INS_GYR_CAL",
+    *offset_param_names(0),
+    *offset_param_names(1),
+    *offset_param_names(2),
+)
+BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
+HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
+REST_STATES = frozenset({"collecting", "fixed"})
+WANTED = IMU_NAMES | {"PARAM_VALUE"}
+# Autopilot messages the injector understands (it ignores the others, STATUSTEXT included).
+INJECTOR_MESSAGES = frozenset({"COMMAND_ACK", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "STATUSTEXT"})
+
+
+class ServiceError(ValueError):
+    """The service cannot start (bad link or Zenoh settings), in one line."""
+
+
+def _fix_text(fix: Fix) -> str:
+    lon = f"{fix.lon_deg:.5f}" if fix.lon_deg is not None else "-"
+    sigma = fix.sigma_horizontal_m
+    sig = f"{sigma:.0f} m" if math.isfinite(sigma) else "no longitude"
+    verdict = "valid" if fix.valid else f"invalid ({fix.reason})"
+    return (
+        f"lat {fix.lat_deg:.5f} lon {lon} heading {fix.heading_deg:.3f} deg, 1-sigma {sig}, "
+        f"{fix.samples} samples {fix.t_start_s:.2f}..{fix.t_end_s:.2f} s: {verdict}"
+    )
+
+
+class LiveService:
+    """The live service's state and one step of its loop (run_service drives it).
+
+    step() = link.poll -> the locked autopilot's IMU and PARAM_VALUE frames -> ImuIngest ->
+    the chosen stream's Pipeline -> events (fix, motion) -> Injector -> link; then Zenoh.
+    ``observer``, if given, sees every pipeline Event and InjectEvent as it happens (tests).
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        *,
+        link: AutopilotLink | None = None,
+        bus: FixBus | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        observer: Callable[[Any], None] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self._clock = clock
+        self._observer = observer
+        try:
+            self.settings = pipeline_settings(cfg)
+            self.link = (
+                link
+                if link is not None
+                else MavlinkLink(LinkSettings.from_config(cfg.mavlink, cfg.imu))
+            )
+            self.injector = Injector(InjectSettings.from_config(cfg.inject))
+            if bus is None and cfg.zenoh.enabled:
+                bus = FixBus(BusSettings.from_config(cfg.zenoh))
+        except (LinkError, BusError, ValueError) as exc:
+            raise ServiceError(str(exc)) from None
+        self.bus = bus
+        self.ingest = ImuIngest(
+            system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets
+        )
+        self.state_file = StateFile(cfg.service.state_file) if cfg.service.state_file else None
+        # Stream choice: samples of every candidate are held for STREAM_SELECT_S of IMU time.
+        self.chosen: StreamKey | None = None
+        self._pending: list[tuple[StreamKey, int, ImuBatch]] = []
+        self._spans: dict[StreamKey, tuple[int, float, float]] = {}  # epoch, first t, last t
+        self._ignored: set[StreamKey] = set()
+        self.pipeline: Pipeline | None = None
+        self.epoch: int | None = None
+        self.imu_time_s: float | None = None
+        self.fix: Fix | None = None  # the last fix published (may be restored)
+        self.inject_fix: Fix | None = None  # the newest fix of this boot: what the injector sees
+        self.state = "waiting_for_imu"
+        self._started_s = clock()
+        self._next_status_s = self._started_s
+        self._next_fix_pub_s = math.inf
+        self._param_tries = 0
+        self._next_param_s = self._started_s
+        self.inject_events: collections.deque[dict[str, Any]] = collections.deque(maxlen=HISTORY)
+        self.link_events: collections.deque[dict[str, Any]] = collections.deque(maxlen=HISTORY)
+        self.statustexts: collections.deque[str] = collections.deque(maxlen=HISTORY)
+        self.counters = {
+            "loops": 0,
+            "fixes": 0,
+            "fixes_saved": 0,
+            "messages_sent": 0,
+            "send_failures": 0,
+            "param_requests": 0,
+            "reboots": 0,
+        }
+
+    # --- lifecycle -------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Bind the link (so nothing sent before the first poll is lost), open Zenoh in the
+        background, and republish the saved fix marked restored (never injected)."""
+        opener = getattr(self.link, "open", None)
+        if opener is not None:
+            opener()
+        if self.bus is not None:
+            self.bus.start()
+        if self.state_file is not None:
+            restored = self.state_file.load()
+            if restored is not None:
+                log.info(
+                    "restored the last fix from %s: %s", self.state_file.path, _fix_text(restored)
+                )
+                self._publish_fix(restored)
+        self._publish_status(self._clock())
+
+    def close(self) -> None:
+        """Close Zenoh and the link; safe to call twice, never raises on a dead peer."""
+        if self.bus is not None:
+            self.bus.close(BUS_CLOSE_S)  # Zenoh errors on close are logged by the bus itself
+        with contextlib.suppress(OSError):
+            self.link.close()
+
+    # --- one step --------------------------------------------------------------------------------
+
+    def step(self, poll_s: float = POLL_S) -> None:
+        poll = self.link.poll(poll_s)
+        now = self._clock()
+        self.counters["loops"] += 1
+        for e in poll.events:
+            self.link_events.append(e.to_dict())
+            if e.kind in ("locked", "connected", "recovered"):
+                self._param_tries = 0  # ask again on every (re)connection
+                self._next_param_s = now
+        if poll.batch is not None and poll.autopilot is not None:
+            present = poll.batch.message_names() & WANTED
+            if present:
+                arrays = {name: poll.decode(name) for name in present}
+                self._take(self.ingest.feed(arrays))
+        for msg in poll.messages:
+            kind = msg.get_type()
+            if kind == "STATUSTEXT":
+                text = msg.text if isinstance(msg.text, str) else str(msg.text)
+                self.statustexts.append(text)
+                log.info("autopilot says: %s", text)
+            if kind in INJECTOR_MESSAGES and self.imu_time_s is not None:
+                self._note_inject(self.injector.on_message(msg, self.imu_time_s))
+        self._inject_step()
+        self._request_params(now)
+        self._publish(now)
+
+    # --- IMU: stream choice, pipeline ------------------------------------------------------------
+
+    def _take(self, items: Iterable[tuple[StreamKey, int, ImuBatch]]) -> None:
+        for key, epoch, batch in items:
+            if self.chosen is None:
+                self._consider(key, epoch, batch)
+            elif key == self.chosen:
+                self._feed(epoch, batch)
+
+    def _consider(self, key: StreamKey, epoch: int, batch: ImuBatch) -> None:
+        wanted = self.cfg.imu.message
+        if wanted not in ("auto", key.message):
+            if key not in self._ignored:
+                self._ignored.add(key)
+                log.info("IMU: ignoring %s (imu.message = %s)", key.label(), wanted)
+            return
+        t0, t1 = float(batch.t_s[0]), float(batch.t_s[-1])
+        span = self._spans.get(key)
+        if span is None or span[0] != epoch:
+            span = (epoch, t0, t1)
+        self._spans[key] = (epoch, span[1], t1)
+        self._pending.append((key, epoch, batch))
+        if max(last - first for _, first, last in self._spans.values()) < STREAM_SELECT_S:
+            return
+        chosen = best_stream(self._spans, wanted)
+        assert chosen is not None  # every key in _spans matches `wanted`
+        self.chosen = chosen
+        others = sorted(k.label() for k in self._spans if k != chosen)
+        log.info(
+            "IMU stream: %s%s",
+            chosen.label(),
+            f" (also present, not used: {', '.join(others)})" if others else "",
+        )
+        pending, self._pending, self._spans = self._pending, [], {}
+        for k, ep, b in pending:
+            if k == chosen:
+                self._feed(ep, b)
+
+    def _feed(self, epoch: int, batch: ImuBatch) -> None:
+        if self.pipeline is None or epoch != self.epoch:
+            if self.pipeline is not None:
+                # The autopilot rebooted: its clock restarted. A new pipeline; the fix of the old
+                # boot is kept for Zenoh but never injected into the new one (the injector itself
+                # starts over when it sees its clock run back).
+                self.counters["reboots"] += 1
+                log.warning(
+                    "IMU clock restarted (autopilot reboot): new pipeline, injection starts over"
+                )
+                self.inject_fix = None
+                self._param_tries = 0
+                self._next_param_s = self._clock()
+            self.pipeline = Pipeline(self.settings)
+            self.epoch = epoch
+        events = self.pipeline.feed(batch)
+        if len(batch):
+            self.imu_time_s = float(batch.t_s[-1])
+        for ev in events:
+            self._on_event(ev)
+        self._set_state(self.pipeline.state)
+
+    def _on_event(self, ev: Any) -> None:
+        target = self.link.autopilot
+        if isinstance(ev, MotionStarted):
+            # Before anything else goes out: GPS_INPUT stops at the very sample that decided.
+            self._send(self.injector.update(self.inject_fix, False, ev.t_s, target))
+            log.info("motion at IMU time %.3f s", ev.t_s)
+        elif isinstance(ev, StateChanged):
+            log.info("pipeline state %s at IMU time %.3f s", ev.state, ev.t_s)
+            if ev.state not in REST_STATES and math.isfinite(ev.t_s):
+                # A gap or a clock reset ends the rest too: the vehicle may have moved unseen.
+                self._send(self.injector.update(self.inject_fix, False, ev.t_s, target))
+        elif isinstance(ev, FixUpdate):
+            fix = ev.fix
+            self.counters["fixes"] += 1
+            self.inject_fix = fix
+            log.info("%s fix: %s", "final" if ev.final else "interim", _fix_text(fix))
+            self._publish_fix(fix)
+            if self.state_file is not None and fix.valid and self.state_file.save(fix):
+                self.counters["fixes_saved"] += 1
+        elif isinstance(ev, SegmentEnded):
+            log.info(
+                "rest %.2f..%.2f s ended (%s): %d samples used",
+                ev.rest_start_t_s,
+                ev.rest_end_t_s,
+                ev.cause,
+                ev.samples_used,
+            )
+        if self._observer is not None:
+            self._observer(ev)
+
+    def _set_state(self, state: str) -> None:
+        if state != self.state:
+            # The pipeline's own StateChanged is logged (with its IMU time) in _on_event.
+            log.debug("service state: %s -> %s", self.state, state)
+            self.state = state
+
+    # --- injection -------------------------------------------------------------------------------
+
+    def _inject_step(self) -> None:
+        if self.imu_time_s is None or self.pipeline is None:
+            return
+        at_rest = self.pipeline.state in REST_STATES
+        self._send(
+            self.injector.update(self.inject_fix, at_rest, self.imu_time_s, self.link.autopilot)
+        )
+
+    def _send(self, out: InjectOutput) -> None:
+        for msg in out.messages:
+            if self.link.send(msg):
+                self.counters["messages_sent"] += 1
+            else:
+                self.counters["send_failures"] += 1
+        self._note_inject(out.events)
+
+    def _note_inject(self, events: Iterable[InjectEvent]) -> None:
+        # The injector logs each outcome itself (companion.service.inject); kept here for status.
+        for e in events:
+            self.inject_events.append(e.to_dict())
+            if self._observer is not None:
+                self._observer(e)
+
+    def _request_params(self, now: float) -> None:
+        """PARAM_REQUEST_READ for INS_GYR_CAL and the gyro offsets still unknown, so that the
+        ingestion's hold-back (up to 30 s of IMU) ends as soon as the answers come."""
+        target = self.link.autopilot
+        if target is None or self.link.state != "connected" or self._param_tries >= PARAM_TRIES:
+            return
+        if now < self._next_param_s:
+            return
+        params = self.ingest.params
+        cal = params.get((target[0], "INS_GYR_CAL"))
+        if cal is not None and (cal == 0 or all((target[0], n) in params for n in GYRO_PARAMS[1:])):
+            return
+        missing = [n for n in GYRO_PARAMS if (target[0], n) not in params]
+        for name in missing:
+            msg = mavlink2.MAVLink_param_request_read_message(
+                target[0], target[1], name.encode("ascii"), -1
+            )
+            if self.link.send(msg):
+                self.counters["param_requests"] += 1
+        self._param_tries += 1
+        self._next_param_s = now + PARAM_RETRY_S
+
+    # --- Zenoh -----------------------------------------------------------------------------------
+
+    def _publish_fix(self, fix: Fix) -> None:
+        self.fix = fix
+        if self.bus is not None:
+            self.bus.publish_fix(fix)
+        self._next_fix_pub_s = self._clock() + FIX_REPUBLISH_S
+
+    def _publish(self, now: float) -> None:
+        if self.bus is None:
+            return
+        fix = self.fix
+        if (
+            fix is not None
+            and now >= self._next_fix_pub_s
+            and (fix.restored or self.state == "fixed")
+        ):
+            self._publish_fix(fix)
+        if now >= self._next_status_s:
+            self._publish_status(now)
+
+    def _publish_status(self, now: float) -> None:
+        self._next_status_s = now + self.cfg.service.status_interval_s
+        if self.bus is not None:
+            self.bus.publish_status(self.status())
+
+    def status(self) -> dict[str, Any]:
+        """What {prefix}/status carries: state, counters, link, sensor verdict, injection."""
+        stream = self.ingest.streams.get(self.chosen) if self.chosen is not None else None
+        pipe = self.pipeline
+        link_status = getattr(self.link, "status", None)
+        fix = self.fix
+        return {
+            "state": self.state,
+            "uptime_s": self._clock() - self._started_s,
+            "imu_stream": self.chosen.label() if self.chosen is not None else None,
+            "imu_time_s": self.imu_time_s,
+            "imu_rate_hz": pipe.rate_hz if pipe is not None else None,
+            "gyro_calibration": stream.note if stream is not None else "",
+            "imu_clock": stream.counters.as_dict() if stream is not None else {},
+            "pipeline": dataclasses.asdict(pipe.counters) if pipe is not None else {},
+            "service": dict(self.counters),
+            "link": link_status() if link_status is not None else {"state": self.link.state},
+            "link_events": list(self.link_events),
+            "autopilot_text": list(self.statustexts),
+            "sensor_verdict": fix.sensor_verdict if fix is not None else "",
+            "fix": None
+            if fix is None
+            else {
+                "valid": fix.valid,
+                "reason": fix.reason,
+                "restored": fix.restored,
+                "t_end_s": fix.t_end_s,
+                "sigma_horizontal_m": fix.sigma_horizontal_m,
+            },
+            "inject": self.injector.status(),
+            "inject_events": list(self.inject_events),
+            "zenoh": dict(self.bus.counters) if self.bus is not None else None,
+        }
+
+
+def _configure_logging(level: str) -> None:
+    """Log lines on stderr; the level applies to the companion loggers only."""
+    name = str(level).upper()
+    if not isinstance(logging.getLevelName(name), int):
+        raise ServiceError(f"log level {level!r} is not one of DEBUG, INFO, WARNING, ERROR")
+    if not logging.getLogger().handlers:
+        logging.basicConfig(
+            stream=sys.stderr, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+        )
+    logging.getLogger("companion").setLevel(name)
+
+
+def run_service(
+    cfg: Config,
+    *,
+    log_level: str = "INFO",
+    stop: threading.Event | None = None,
+    observer: Callable[[Any], None] | None = None,
+) -> int:
+    """Run the live service until SIGINT/SIGTERM (main thread) or ``stop`` is set; returns the
+    exit code: 0 after a stop, 2 when it cannot start (bad link or Zenoh settings)."""
+    stop = stop if stop is not None else threading.Event()
+    try:
+        _configure_logging(log_level)
+        service = LiveService(cfg, observer=observer)
+    except ServiceError as exc:
+        print(f"companion run: error: {exc}", file=sys.stderr)
+        return 2
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    try:
+        service.start()
+        log.info(
+            "companion run: listening on %s, inject %s, zenoh %s",
+            cfg.mavlink.url,
+            cfg.inject.mode,
+            cfg.zenoh.key_prefix if cfg.zenoh.enabled else "off",
+        )
+        while not stop.is_set():
+            service.step(POLL_S)
+        log.info("companion run: stopping")
+    finally:
+        service.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+__all__ = ["LiveService", "ServiceError", "run_service"]
