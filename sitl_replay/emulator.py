@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -91,6 +91,7 @@ class EmulatorSettings:
     pause_for_s: float = 0.0  # wall (monotonic) seconds of silence: link loss
     signing_key_hex: str | None = None
     heartbeat_hz: float = 1.0
+    armed_at_s: float | None = None  # replay position (log seconds) from which HEARTBEAT says armed
 
     def __post_init__(self) -> None:
         if not (self.speed >= 0 and math.isfinite(self.speed)):
@@ -265,6 +266,7 @@ class AutopilotEmulator:
             system_status=ident.system_status,
         )
         self.log_identity = ident
+        self._armed = False
         # Vehicle state as ArduPilot keeps it per boot.
         self.origin: tuple[int, int, int] | None = None  # lat, lon degE7, alt mm
         self.home: tuple[int, int, int] | None = None
@@ -611,6 +613,11 @@ class AutopilotEmulator:
                     while nxt is not None and speed != 0 and due(nxt[0]) < pause_end:
                         nxt = next(frames, None)
                     break
+                if self.s.armed_at_s is not None and pos_s >= self.s.armed_at_s and not self._armed:
+                    self._armed = True  # as a pilot arming it: HEARTBEAT base_mode SAFETY_ARMED
+                    self.identity = replace(self.identity, base_mode=self.identity.base_mode | 128)
+                    self._say(f"armed at log {pos_s:.2f} s")
+                    self._send_heartbeat()
                 if not self._skip(frame):
                     self._last_log_usec = frame.log_usec
                     self._emit(frame)
@@ -659,6 +666,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pause-for", type=float, default=0.0, metavar="S", help="wall seconds of silence")
     p.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key (64 hex digits)")
     p.add_argument("--heartbeat-hz", type=float, default=1.0)
+    p.add_argument("--armed-at", type=float, metavar="S", help="log seconds into the replay: arm the vehicle")
     return p
 
 
@@ -680,6 +688,7 @@ def settings_from_args(argv: list[str]) -> EmulatorSettings:
         pause_for_s=args.pause_for,
         signing_key_hex=args.signing_key,
         heartbeat_hz=args.heartbeat_hz,
+        armed_at_s=args.armed_at,
     )
 
 

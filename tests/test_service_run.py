@@ -536,3 +536,24 @@ def test_bad_link_settings_are_a_one_line_error_and_exit_2(mavlink, message, cap
     assert run_service(cfg, stop=threading.Event()) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("companion run: error:") and message in err[0]
+
+
+def test_nothing_is_injected_once_the_autopilot_is_armed(sim, tmp_path):
+    # An IMU cannot tell steady straight motion from rest: an armed autopilot is the second sign.
+    port = free_udp_port()
+    cfg = service_config(sim, port, inject={"mode": "gps_input"})
+    rec = tmp_path / "record.jsonl"
+    log_start_s = sim.truth["clock"]["log_start_s"]
+    armed_imu_s = sim.phase("stationary")["t_start_s"] + 20.0  # well inside the rest
+    with ServiceThread(cfg) as service:
+        assert wait_until(lambda: udp_bound(port), 10.0)
+        with emulator_process(sim.tlog, f"udpout:127.0.0.1:{port}", "--speed", str(SPEED), "--linger", "0.5",
+                              "--armed-at", str(armed_imu_s - log_start_s), record=rec) as emu:  # fmt: skip
+            assert emu.wait(60) == 0
+        service.stop()
+    times = [r["fields"]["time_usec"] * 1e-6 for r in records_of(read_record(rec), "GPS_INPUT")]
+    assert times and min(times) < armed_imu_s  # it was streaming before
+    # one service loop (0.1 s wall) is 2 s of log at this speed: the heartbeat lands within it
+    assert max(times) <= armed_imu_s + 0.1 * SPEED + 0.5
+    outcomes = [(e.action, e.outcome) for e in service.of(InjectEvent)]
+    assert ("gps_input", "stopped") in outcomes

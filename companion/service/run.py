@@ -62,6 +62,7 @@ GYRO_PARAMS = (
 BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
 HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
 REST_STATES = frozenset({"collecting", "fixed"})
+MAV_MODE_FLAG_SAFETY_ARMED = 128  # HEARTBEAT base_mode bit (common.xml MAV_MODE_FLAG)
 WANTED = IMU_NAMES | {"PARAM_VALUE"}
 # Autopilot messages the injector understands (it ignores the others, STATUSTEXT included).
 INJECTOR_MESSAGES = frozenset({"COMMAND_ACK", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "STATUSTEXT"})
@@ -130,6 +131,7 @@ class LiveService:
         self.fix: Fix | None = None  # the last fix published (may be restored)
         self.inject_fix: Fix | None = None  # the newest fix of this boot: what the injector sees
         self.state = "waiting_for_imu"
+        self.armed = False  # the autopilot's HEARTBEAT says SAFETY_ARMED
         self._started_s = clock()
         self._next_status_s = self._started_s
         self._next_fix_pub_s = math.inf
@@ -196,6 +198,8 @@ class LiveService:
                 text = msg.text if isinstance(msg.text, str) else str(msg.text)
                 self.statustexts.append(text)
                 log.info("autopilot says: %s", text)
+            if kind == "HEARTBEAT":
+                self._note_armed(bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
             if kind in INJECTOR_MESSAGES and self.imu_time_s is not None:
                 self._note_inject(self.injector.on_message(msg, self.imu_time_s))
         self._inject_step()
@@ -300,10 +304,19 @@ class LiveService:
 
     # --- injection -------------------------------------------------------------------------------
 
+    def _note_armed(self, armed: bool) -> None:
+        if armed != self.armed:
+            self.armed = armed
+            log.warning("autopilot %s: %s", "armed" if armed else "disarmed",
+                        "injection stops (an armed vehicle is about to move)" if armed
+                        else "injection may resume at rest")
+
     def _inject_step(self) -> None:
         if self.imu_time_s is None or self.pipeline is None:
             return
-        at_rest = self.pipeline.state in REST_STATES
+        # An IMU cannot tell steady straight motion from rest; an armed autopilot is a second,
+        # independent sign that the vehicle may move, so nothing is injected while armed.
+        at_rest = self.pipeline.state in REST_STATES and not self.armed
         self._send(
             self.injector.update(self.inject_fix, at_rest, self.imu_time_s, self.link.autopilot)
         )
@@ -379,6 +392,7 @@ class LiveService:
         fix = self.fix
         return {
             "state": self.state,
+            "autopilot_armed": self.armed,
             "uptime_s": self._clock() - self._started_s,
             "imu_stream": self.chosen.label() if self.chosen is not None else None,
             "imu_time_s": self.imu_time_s,
