@@ -23,6 +23,8 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.fix import Fix
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -51,6 +53,48 @@ def wait_until(pred: Callable[[], Any], timeout_s: float, step_s: float = 0.02) 
         if time.monotonic() >= end:
             return None
         time.sleep(step_s)
+
+
+def udp_bound(port: int) -> bool:
+    """Something is bound to UDP port on 127.0.0.1 (it cannot be bound again)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return True
+    return False
+
+
+def tcp_listening(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.2)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def make_fix(**kw: Any) -> Fix:
+    """A plausible valid fix for transport tests; keyword arguments replace fields."""
+    base: dict[str, Any] = dict(
+        lat_deg=50.4501234,
+        lon_deg=30.5234567,
+        alt_m=181.5,
+        heading_deg=12.5,
+        roll_deg=0.3,
+        pitch_deg=-0.2,
+        sigma_lat_deg=0.008,
+        sigma_lon_deg=0.012,
+        sigma_heading_deg=0.5,
+        sigma_north_m=850.0,
+        sigma_east_m=1230.25,
+        t_start_s=10.0,
+        t_end_s=40.0,
+        samples=3000,
+        imu_message="HIGHRES_IMU",
+        method="test",
+        valid=True,
+        reason="",
+    )
+    base.update(kw)
+    return Fix(**base)
 
 
 # --- tlogs -----------------------------------------------------------------------------------

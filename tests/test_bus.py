@@ -16,38 +16,13 @@ import time
 
 import pytest
 import zenoh
-from helpers_net import REPO, free_tcp_port, stop_process, wait_until
+from helpers_net import REPO, free_tcp_port, make_fix, stop_process, wait_until
 
-from companion.fix import Fix
 from companion.service.bus import BusError, BusSettings, FixBus, listen, status_json
 from companion.service.statefile import StateFile
 
 PREFIX = "test/vehicle7"
 
-
-def make_fix(**kw) -> Fix:
-    base = dict(
-        lat_deg=50.45,
-        lon_deg=30.52,
-        alt_m=180.0,
-        heading_deg=12.5,
-        roll_deg=0.1,
-        pitch_deg=-0.1,
-        sigma_lat_deg=0.01,
-        sigma_lon_deg=0.012,
-        sigma_heading_deg=0.4,
-        sigma_north_m=1100.0,
-        sigma_east_m=900.0,
-        t_start_s=10.0,
-        t_end_s=70.0,
-        samples=6000,
-        imu_message="HIGHRES_IMU",
-        method="test",
-        valid=True,
-        reason="",
-    )
-    base.update(kw)
-    return Fix(**base)
 
 
 def peer_settings(*, listen_port: int | None = None, connect_port: int | None = None, **kw) -> BusSettings:

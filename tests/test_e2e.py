@@ -12,7 +12,6 @@ import math
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -28,6 +27,8 @@ from helpers_net import (
     free_udp_port,
     read_record,
     stop_process,
+    tcp_listening,
+    udp_bound,
     wait_until,
 )
 
@@ -46,19 +47,6 @@ BIN = Path(sys.executable).parent
 # --- helpers ---------------------------------------------------------------------------------
 
 
-def udp_bound(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return True
-    return False
-
-
-def tcp_listening(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
 
 
 class Lines:

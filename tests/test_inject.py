@@ -9,13 +9,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers_net import emulator_process, emulator_thread, free_udp_port, imu_tlog, read_record, wait_until
+from helpers_net import (
+    emulator_process,
+    emulator_thread,
+    free_udp_port,
+    imu_tlog,
+    make_fix,
+    read_record,
+    wait_until,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from pymavlink.dialects.v20 import development
 
-from companion.fix import Fix
 from companion.service.inject import (
     MAV_CMD_DO_SET_GLOBAL_ORIGIN,
     Injector,
@@ -27,30 +34,6 @@ from companion.service.link import LinkSettings, MavlinkLink
 
 TARGET = (1, 1)
 
-
-def make_fix(**kw) -> Fix:
-    base = dict(
-        lat_deg=50.4501234,
-        lon_deg=30.5234567,
-        alt_m=181.5,
-        heading_deg=12.5,
-        roll_deg=0.3,
-        pitch_deg=-0.2,
-        sigma_lat_deg=0.008,
-        sigma_lon_deg=0.012,
-        sigma_heading_deg=0.5,
-        sigma_north_m=850.0,
-        sigma_east_m=1230.25,
-        t_start_s=10.0,
-        t_end_s=40.0,
-        samples=3000,
-        imu_message="HIGHRES_IMU",
-        method="test",
-        valid=True,
-        reason="",
-    )
-    base.update(kw)
-    return Fix(**base)
 
 
 def roundtrip(msg):

@@ -10,7 +10,6 @@ import json
 import math
 import os
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -31,6 +30,8 @@ from helpers_net import (
     free_udp_port,
     read_record,
     stop_process,
+    tcp_listening,
+    udp_bound,
     wait_until,
 )
 
@@ -92,19 +93,6 @@ def zenoh_section(tcp_port: int) -> dict:
             "listen": [f"tcp/127.0.0.1:{tcp_port}"], "multicast_scouting": False}  # fmt: skip
 
 
-def udp_bound(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return True
-    return False
-
-
-def tcp_listening(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
 
 
 class ServiceThread:
