@@ -127,12 +127,12 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
         reasons.append(stream.calibration_note)
     norm = float(np.linalg.norm(summary.omega_b_rad_s))
     sigma = _gyro_sigma(cov_w)
-    if resolves and not sigma < LINEAR_LIMIT * norm:
-        ratio = sigma / max(norm, 1e-300)
-        reasons.append(f"gyro 1-sigma {sigma / DEG_PER_H_TO_RAD_S:.3g} deg/h is {ratio:.2g}x its "
-                       "reading: latitude and heading unknown")
+    if resolves and not sigma < LINEAR_LIMIT * min(norm, EARTH_RATE_RAD_S):
+        ratio = sigma / max(min(norm, EARTH_RATE_RAD_S), 1e-300)
+        reasons.append(f"gyro 1-sigma {sigma / DEG_PER_H_TO_RAD_S:.3g} deg/h is {ratio:.2g}x the "
+                       "Earth-rate signal: latitude and heading unknown")
     if resolves:
-        tol = EARTH_RATE_CONSISTENCY_SIGMA * sigma + 0.02 * EARTH_RATE_RAD_S
+        tol = _earth_rate_tolerance(sigma)
         ratio = norm / EARTH_RATE_RAD_S
         b_deg_h = bias / DEG_PER_H_TO_RAD_S
         if norm < EARTH_RATE_RAD_S - tol and ratio < CALIBRATED_AWAY_RATIO:
@@ -145,6 +145,21 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
             reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: a bias beyond "
                            f"gyro_bias_deg_h {b_deg_h:.3g}, or the vehicle was turning")
     return reasons
+
+
+def _earth_rate_tolerance(sigma_rad_s: float) -> float:
+    """How far |mean gyro| may stray from Omega before the error model is plainly violated."""
+    return EARTH_RATE_CONSISTENCY_SIGMA * sigma_rad_s + 0.02 * EARTH_RATE_RAD_S
+
+
+def _linear_ok(omega_b_rad_s: np.ndarray, cov_w: np.ndarray) -> bool:
+    """First-order sigmas mean something only if the gyro error is small against the Earth rate
+    it is supposed to measure and the reading is consistent with it. A reading of 70x Omega is
+    bias, not Earth rate: propagating a small covariance around it would be over-confident."""
+    norm = float(np.linalg.norm(omega_b_rad_s))
+    sigma = _gyro_sigma(cov_w)
+    consistent = abs(norm - EARTH_RATE_RAD_S) <= _earth_rate_tolerance(sigma)
+    return consistent and sigma < LINEAR_LIMIT * min(norm, EARTH_RATE_RAD_S)
 
 
 def _gyro_sigma(cov_w: np.ndarray) -> float:
@@ -169,7 +184,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
     except ValueError as exc:
         reasons.append(f"no fix: {exc}")
     # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
-    unknown = not _gyro_sigma(cov_w) < LINEAR_LIMIT * float(np.linalg.norm(summary.omega_b_rad_s))
+    unknown = not _linear_ok(summary.omega_b_rad_s, cov_w)
     if sol is not None:
         if not settings.landmarks:
             reasons.append("no landmark configured: longitude unknown")

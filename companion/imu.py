@@ -81,7 +81,8 @@ class _Stream:
         self.released = False
         self.note = ""
         self.offsets_rad_s: np.ndarray | None = None
-        self.log_map: list[tuple[float, int]] = []  # sparse (t_s, log_usec) pairs, one a second
+        # per clock epoch, sparse (t_s, log_usec) pairs, one a second (epochs reuse IMU times)
+        self.log_map: dict[int, list[tuple[float, int]]] = {}
 
 
 class ImuIngest:
@@ -219,7 +220,7 @@ class ImuIngest:
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
                 w *= 1e-3
                 f *= MILLI_G_M_S2
-            self._note_log_time(stream, t_s, rows["_log_usec"])
+            self._note_log_time(stream.log_map.setdefault(epoch, []), t_s, rows["_log_usec"])
             part = (np.full(t_s.shape[0], epoch), t_s, w, f)
             if stream.released:
                 out.extend(self._emit(stream, *part))
@@ -230,12 +231,13 @@ class ImuIngest:
                     out.extend(self._release(stream))
         return out
 
-    def _note_log_time(self, stream: _Stream, t_s: np.ndarray, log_usec: np.ndarray) -> None:
-        last = math.floor(stream.log_map[-1][0]) if stream.log_map else math.floor(t_s[0]) - 1
+    @staticmethod
+    def _note_log_time(log_map: list[tuple[float, int]], t_s: np.ndarray, log_usec: np.ndarray) -> None:
+        last = math.floor(log_map[-1][0]) if log_map else math.floor(t_s[0]) - 1
         # one pair a second of IMU time: enough to place a segment in the tlog's time
         marks = np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
         for i in marks.tolist():
-            stream.log_map.append((float(t_s[i]), int(log_usec[i])))
+            log_map.append((float(t_s[i]), int(log_usec[i])))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
         decided, offsets, note = self.gyro_calibration(stream.key)
@@ -272,9 +274,9 @@ class ImuIngest:
             )))
         return out
 
-    def log_time_usec(self, key: StreamKey, t_s: float) -> int | None:
-        """The tlog time of IMU time t_s of stream key (nearest of the once-a-second marks)."""
-        marks = self.streams[key].log_map
+    def log_time_usec(self, key: StreamKey, t_s: float, epoch: int = 0) -> int | None:
+        """The tlog time of IMU time t_s of stream key in a clock epoch (nearest once-a-second mark)."""
+        marks = self.streams[key].log_map.get(epoch, [])
         if not marks:
             return None
         ts = np.array([m[0] for m in marks])

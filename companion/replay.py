@@ -76,7 +76,8 @@ def gnss_error(fix: Fix, ref: tuple[float, float, float, int]) -> dict[str, Any]
     out: dict[str, Any] = {"gnss_samples": count, "gnss_lat_deg": lat, "gnss_lon_deg": lon}
     north_m = Geodesic.WGS84.Inverse(lat, lon, fix.lat_deg, lon)["s12"] * math.copysign(1, fix.lat_deg - lat)
     out["error_north_m"] = north_m
-    out["error_north_sigmas"] = north_m / fix.sigma_north_m if fix.sigma_north_m > 0 else None
+    finite_sn = fix.sigma_north_m is not None and math.isfinite(fix.sigma_north_m) and fix.sigma_north_m > 0
+    out["error_north_sigmas"] = north_m / fix.sigma_north_m if finite_sn else None
     if fix.lon_deg is None or fix.sigma_east_m is None:
         out.update(error_east_m=None, error_m=None, error_sigmas=None)
         return out
@@ -87,6 +88,9 @@ def gnss_error(fix: Fix, ref: tuple[float, float, float, int]) -> dict[str, Any]
     out["error_m"] = g["s12"]
     # Mahalanobis distance with the reported 2x2 covariance (sigma_north, sigma_east, correlation).
     sn, se, rho = fix.sigma_north_m, fix.sigma_east_m, fix.corr_north_east or 0.0
+    if not (math.isfinite(sn) and math.isfinite(se)):
+        out["error_sigmas"] = None  # the fix itself says its uncertainty is unknown
+        return out
     cov = np.array([[sn * sn, rho * sn * se], [rho * sn * se, se * se]])
     v = np.array([g["s12"] * math.cos(az), east_m])
     try:
@@ -133,25 +137,25 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
     settings = dataclasses.replace(pipeline_settings(cfg), update_interval_s=math.inf)
     ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
     active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
-    finals: dict[StreamKey, list[Fix]] = {}
+    finals: dict[StreamKey, list[tuple[int, Fix]]] = {}  # (clock epoch, fix)
     gnss = _Gnss()
     counters = Counters()
     size = Path(path).stat().st_size if Path(path).is_file() else 0
     bar = _Progress(size, progress or sys.stderr, progress is not None)
 
-    def take(key: StreamKey, events) -> None:
+    def take(key: StreamKey, epoch: int, events) -> None:
         for ev in events:
             if isinstance(ev, FixUpdate) and ev.final:
-                finals.setdefault(key, []).append(ev.fix)
+                finals.setdefault(key, []).append((epoch, ev.fix))
 
     def run(items) -> None:
         for key, epoch, batch in items:
             current = active.get(key)
             if current is None or current[0] != epoch:
                 if current is not None:  # the autopilot rebooted: its clock restarted
-                    take(key, current[1].finish())
+                    take(key, current[0], current[1].finish())
                 current = active[key] = (epoch, Pipeline(settings))
-            take(key, current[1].feed(batch))
+            take(key, epoch, current[1].feed(batch))
 
     for batch in read_tlog(path, names=WANTED):
         counters.add(batch.counters)
@@ -160,20 +164,22 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
         run(ingest.feed(arrays))
         bar.update(counters.bytes_total)
     run(ingest.finish())
-    for key, (_, pipe) in active.items():
-        take(key, pipe.finish())
+    for key, (epoch, pipe) in active.items():
+        take(key, epoch, pipe.finish())
     bar.close()
 
     chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
-    fixes = finals.get(chosen, []) if chosen else []
+    epochs_fixes = finals.get(chosen, []) if chosen else []
+    fixes = [fix for _, fix in epochs_fixes]
     for fix in fixes:
         if on_fix:
             on_fix(fix)
-    summary = _summary(path, cfg, counters, ingest, chosen, fixes, gnss)
+    summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss)
     return ReplayResult(fixes, summary)
 
 
-def _summary(path, cfg, counters, ingest, chosen, fixes, gnss) -> dict[str, Any]:
+def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss) -> dict[str, Any]:
+    fixes = [fix for _, fix in epochs_fixes]
     streams = {}
     for key, s in sorted(ingest.streams.items()):
         streams[key.label()] = {"samples": s.samples, **s.counters.as_dict(), "gyro_calibration": s.note}
@@ -201,9 +207,9 @@ def _summary(path, cfg, counters, ingest, chosen, fixes, gnss) -> dict[str, Any]
         )
     elif not fixes:
         summary["reason"] = "the vehicle never stood still long enough for a fix"
-    for i, fix in enumerate(fixes):
-        t0 = ingest.log_time_usec(chosen, fix.t_start_s)
-        t1 = ingest.log_time_usec(chosen, fix.t_end_s)
+    for i, (epoch, fix) in enumerate(epochs_fixes):
+        t0 = ingest.log_time_usec(chosen, fix.t_start_s, epoch)
+        t1 = ingest.log_time_usec(chosen, fix.t_end_s, epoch)
         ref = gnss.reference(t0, t1) if t0 is not None and t1 is not None else None
         if ref is not None:
             summary["gnss_errors"].append({"fix": i, **gnss_error(fix, ref)})

@@ -191,6 +191,13 @@ def test_real_arducopter_log_counts_no_valid_fix_no_crash():
     for f in result.fixes:
         assert "2 Hz" in f.reason or "too slow" in f.reason or "cannot find north" in f.reason
     assert result.summary["gnss_source"] == "GPS_RAW_INT"
+    # Never over-confident on real data: against the log's own GNSS, each fix's error is within
+    # 4 of its reported sigmas, or it reports its uncertainty as unknown (null).
+    errors = result.summary["gnss_errors"]
+    assert len(errors) == len(result.fixes) > 0
+    for err, fix in zip(errors, result.fixes, strict=True):
+        assert err["error_north_sigmas"] is None or abs(err["error_north_sigmas"]) <= 4, (err, fix)
+        assert err["gnss_samples"] > 0
 
 
 def flip_bits(data: bytes, fraction: float, seed: int) -> bytes:
