@@ -1,8 +1,14 @@
-"""Speed of Pipeline.feed: replay-size batches and the live path (1 sample per call) vs a baseline.
+"""Speed of Pipeline.feed: replay-size batches and the live path (1 sample per call) vs baselines.
 
 Prints samples/s and microseconds per sample against a naive per-sample Python loop computing the
 same SHOE-style statistic, measured in the same run (medians of a few repeats). The live budget:
 5 % of one core at 1 kHz is 50 us per sample for everything.
+
+Replay: a 100 Hz log of 200,000 samples (taxi, 2000 s at rest, drive-off) in the batches a tlog
+reader hands over, against the same pipeline with the detector's array path switched off (every
+block through the per-block code that the live path uses), in the same run. The target: 200,000
+samples in <= 0.15 s (0.75 us/sample), so that `companion replay` stays >= 20x faster than
+pymavlink parsing the log.
 
     .venv/bin/python bench/bench_pipeline.py [--samples 1000000] [--repeats 3]
 """
@@ -10,6 +16,7 @@ same SHOE-style statistic, measured in the same run (medians of a few repeats). 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import statistics
 import time
@@ -17,12 +24,19 @@ from collections import deque
 
 import numpy as np
 
+from companion import stationarity
 from companion.nav.constants import DEG_PER_H_TO_RAD_S, earth_rate_ned_rad_s
 from companion.nav.rotation import dcm_body_to_ned
 from companion.pipeline import ImuBatch, Pipeline, PipelineSettings
 from companion.stationarity import chi2_isf, trapezoid_weights
+from sitl_replay.grades import grade
+from sitl_replay.imu import simulate
+from sitl_replay.scenario import Scenario
 
 RATE_HZ = 1000.0
+REPLAY_RATE_HZ = 100.0
+REPLAY_BATCH = 100_000  # about what companion replay hands the pipeline per tlog chunk
+REPLAY_TARGET_US = 0.75  # 200,000 samples in 0.15 s
 
 
 def stream(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -43,10 +57,14 @@ SETTINGS = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025, min_rest
                             update_interval_s=5.0)
 
 
-def time_batches(t, w, f, size: int) -> tuple[float, int]:
-    """Seconds spent inside Pipeline.feed for the whole stream in batches of ``size``, and the
-    number of fixes it emitted."""
-    p = Pipeline(SETTINGS)
+# companion replay reports each rest's final fix only (refined fixes are for the live service)
+REPLAY_SETTINGS = dataclasses.replace(SETTINGS, update_interval_s=math.inf)
+
+
+def time_batches(t, w, f, size: int, settings: PipelineSettings = SETTINGS) -> tuple[float, int]:
+    """Seconds spent inside Pipeline.feed (and finish) for the whole stream in batches of
+    ``size``, and the number of fixes it emitted."""
+    p = Pipeline(settings)
     spent = 0.0
     chunk = max(size, 50_000 // size * size)  # build batches ahead, in chunks (memory)
     for c0 in range(0, t.shape[0], chunk):
@@ -56,7 +74,29 @@ def time_batches(t, w, f, size: int) -> tuple[float, int]:
         for b in batches:
             p.feed(b)
         spent += time.perf_counter() - start
+    start = time.perf_counter()
+    p.finish()
+    spent += time.perf_counter() - start
     return spent, p.counters.fixes
+
+
+def replay_stream() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """200,300 samples at 100 Hz: taxi, 2000 s at rest, drive-off (the simulator's truth)."""
+    scn = Scenario(lat_deg=48.45, lon_deg=30.52, alt_m=150.0, heading_deg=37.0, roll_deg=1.5,
+                   pitch_deg=-2.0, stationary_s=1980.0, boot_s=2.0, taxi_s=20.0, drive_off_s=1.0)
+    sim = simulate(scn, grade("navigation"), REPLAY_RATE_HZ, 1)
+    return sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2
+
+
+def time_replay(t, w, f, array_path: bool) -> tuple[float, int]:
+    """time_batches in REPLAY_BATCH batches, with the detector's array path on or off."""
+    saved = stationarity.FAST_MIN_BLOCKS
+    if not array_path:
+        stationarity.FAST_MIN_BLOCKS = 1 << 62  # no batch holds that many blocks
+    try:
+        return time_batches(t, w, f, REPLAY_BATCH, REPLAY_SETTINGS)
+    finally:
+        stationarity.FAST_MIN_BLOCKS = saved
 
 
 def naive_shoe(t, w, f, half_window: int) -> float:
@@ -91,7 +131,7 @@ def main() -> None:
           f"median of {args.repeats}")
 
     results = {}
-    for size in (10_000, 10, 1):
+    for size in (10_000, 1000, 10, 1):
         runs = [time_batches(t, w, f, size) for _ in range(args.repeats)]
         spent = statistics.median(r[0] for r in runs)
         results[size] = spent / n * 1e6
@@ -117,6 +157,22 @@ def main() -> None:
     live = results[1]
     print(f"live budget 50 us/sample at 1 kHz (5 % of a core): batch-1 path uses {live:.1f} us "
           f"({100 * live / 50:.0f} % of it); aim < 15 us: {'met' if live < 15 else 'NOT met'}")
+
+    t, w, f = replay_stream()
+    m = t.shape[0]
+    print(f"replay: {m} samples at {REPLAY_RATE_HZ:g} Hz (taxi, rest, drive-off), batches of "
+          f"{REPLAY_BATCH}; median of {args.repeats}")
+    per = {}
+    for on in (True, False):
+        runs = [time_replay(t, w, f, on) for _ in range(args.repeats)]
+        spent = statistics.median(r[0] for r in runs)
+        per[on] = spent / m * 1e6
+        name = "array path" if on else "baseline: per-block detector path"
+        print(f"  {name:34s} {spent * 1e3:8.1f} ms  {per[on]:6.3f} us/sample  "
+              f"({runs[0][1]} fixes)")
+    print(f"  array path {per[False] / per[True]:.1f}x faster than the per-block path; target "
+          f"<= {REPLAY_TARGET_US} us/sample (200,000 in 0.15 s): "
+          f"{'met' if per[True] <= REPLAY_TARGET_US else 'NOT met'}")
 
 
 def _time(fn) -> float:

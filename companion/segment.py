@@ -71,12 +71,29 @@ class SegmentSummary(NamedTuple):
         return self.t_end_s - self.t_start_s
 
 
+def _hops(x: np.ndarray, nb: int, b: int) -> np.ndarray:
+    """(nb b, 6) samples as a C-contiguous (b, nb, 6): hop j is [:, j, :].
+
+    A reduction over axis 0 of this layout adds the b rows of every hop strictly in order,
+    exactly as the reduction of that hop's own (b, 6) slice over axis 0 does, whatever nb is
+    (the result of an add never depends on how the samples were split), and fast: the inner
+    loop runs over nb x 6 values instead of 6.
+    """
+    return np.ascontiguousarray(x.reshape(nb, b, 6).transpose(1, 0, 2))
+
+
+def _running(total: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """total + rows[0] + rows[1] + ..., added left to right (np.cumsum), as a loop would."""
+    return np.cumsum(np.concatenate([total[None], rows]), axis=0)[-1]
+
+
 class SegmentStats:
     """Accumulates one rest segment; :meth:`add` any number of samples, :meth:`summary` any time.
 
     ``taper_len`` L and ``block_len`` H (the hop between humps) are in samples. Results depend only
     on the samples, never on how they were split across :meth:`add` calls (work is done in whole
-    hops of H samples).
+    hops of H samples; all the hops of one call at once, each reduced exactly as it would be
+    alone, and the running sums added in order).
     """
 
     def __init__(self, taper_len: int, block_len: int, *, sample_period_s: float,
@@ -115,34 +132,53 @@ class SegmentStats:
 
     def add(self, t_s: np.ndarray, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray) -> None:
         t = np.asarray(t_s, dtype=np.float64)
-        x = np.concatenate([np.asarray(omega_b_rad_s, dtype=np.float64),
-                            np.asarray(f_b_m_s2, dtype=np.float64)], axis=1)
-        if x.shape != (t.shape[0], 6):
-            raise ValueError(f"need t (n,), omega (n, 3), f (n, 3); got {t.shape}, {x.shape}")
-        if t.shape[0] == 0:
+        w = np.asarray(omega_b_rad_s, dtype=np.float64)
+        f = np.asarray(f_b_m_s2, dtype=np.float64)
+        n_new = t.shape[0]
+        if t.ndim != 1 or w.shape != (n_new, 3) or f.shape != (n_new, 3):
+            raise ValueError(f"need t (n,), omega (n, 3), f (n, 3); got {t.shape}, {w.shape}, "
+                             f"{f.shape}")
+        if n_new == 0:
             return
         if self.n == 0:
-            self._ref = x[0].copy()
+            self._ref = np.concatenate([w[0], f[0]])
             self.t_first_s = float(t[0])
         self.t_last_s = float(t[-1])
-        self._buf = np.concatenate([self._buf, x - self._ref])
-        self.n += t.shape[0]
-        b, start = self.block_len, self._folded * self.block_len
-        while (self._done + 1) * b <= self.n:
-            lo = self._done * b - start
-            self._base_block(self._buf[lo:lo + b])
-            self._done += 1
-        while self._folded < self._done and (self._folded + 1) * b <= self.n - self.taper_len:
-            lo = self._folded * b - start
-            k = np.arange(self._folded * b, (self._folded + 1) * b)
-            w = self._rise(k)
-            self._sum = self._sum + (w[:, None] * self._buf[lo:lo + b]).sum(axis=0)
-            self._w1 += float(w.sum())
-            self._w2 += float((w * w).sum())
-            self._folded += 1
-        cut = self._folded * b - start
+        old = self._buf.shape[0]
+        buf = np.empty((old + n_new, 6))
+        buf[:old] = self._buf
+        new = buf[old:].reshape(n_new, 2, 3)  # x - ref, as (x - ref) on the (n, 6) rows
+        new[:, 0] = w
+        new[:, 1] = f
+        new -= self._ref.reshape(2, 3)
+        self._buf = buf
+        self.n += n_new
+        b = self.block_len
+        nb = self.n // b - self._done  # new hops for the batch means
+        nf = min(self._done + nb, (self.n - self.taper_len) // b) - self._folded  # and the sum
+        if nb > 0 or nf > 0:
+            # buf starts at hop _folded; one transposed copy serves both
+            xt = _hops(buf[:(self._done + nb - self._folded) * b], self._done + nb - self._folded,
+                       b)
+            if nb > 0:
+                lo = self._done - self._folded
+                self._base_blocks(xt[:, lo:lo + nb])
+                self._done += nb
+            if nf > 0:
+                k = np.arange(self._folded * b, (self._folded + nf) * b)
+                wt = self._rise(k).reshape(nf, b)
+                # past the taper the weights are 1: 1.0 * x is x, and b ones sum to b exactly
+                nt = min(nf, max(0, -(-self.taper_len // b) - self._folded))
+                sums = xt[:, :nf].sum(axis=0)
+                if nt:
+                    sums[:nt] = (wt[:nt].T[:, :, None] * xt[:, :nt]).sum(axis=0)
+                self._sum = _running(self._sum, sums)
+                self._w1 = float(_running(np.array(self._w1), wt.sum(axis=1)))
+                self._w2 = float(_running(np.array(self._w2), (wt * wt).sum(axis=1)))
+                self._folded += nf
+        cut = (self._folded * b) - (self.n - buf.shape[0])
         if cut:
-            self._buf = self._buf[cut:].copy()
+            self._buf = buf[cut:].copy()
 
     def _rise(self, k: np.ndarray) -> np.ndarray:
         w = np.ones(k.shape[0])
@@ -150,23 +186,51 @@ class SegmentStats:
         w[early] = self._taper[k[early]]
         return w
 
-    def _base_block(self, x: np.ndarray) -> None:
-        """One hop of H samples: falling half of the previous hump, rising half of the next."""
-        self._raw_var_sum = self._raw_var_sum + x.var(axis=0)
-        rise = (self._rise_w[:, None] * x).sum(axis=0)
+    def _base_blocks(self, xt: np.ndarray) -> None:
+        """Hops of H samples, (H, nb, 6) as :func:`_hops` lays them out: falling half of the
+        previous hump, rising half of the next. All hops at once, each exactly as alone."""
+        self._raw_var_sum = _running(self._raw_var_sum, xt.var(axis=0))
+        rises = (self._rise_w[:, None, None] * xt).sum(axis=0)
+        falls = (self._fall_w[:, None, None] * xt).sum(axis=0)
         if self._rise_pending is not None:
-            hump = self._rise_pending + (self._fall_w[:, None] * x).sum(axis=0)
-            self._open_sum = self._open_sum + hump
-            self._open_count += 1
-            if self._open_count == self._group:
-                self._complete.append(self._open_sum / (self._group * self._hump_sum))
+            humps = np.concatenate([self._rise_pending[None], rises[:-1]]) + falls
+        else:
+            humps = rises[:-1] + falls[1:]
+        self._rise_pending = rises[-1]
+        self._group_humps(humps)
+
+    def _group_humps(self, humps: np.ndarray) -> None:
+        """Sum g consecutive humps into one block mean (g doubles when max_blocks are full).
+
+        Each open sum is added up left to right from 0.0, as one hump at a time would: whole
+        groups of equal g at once through a leading zero row, then a sequential reduction.
+        """
+        pos, nh = 0, humps.shape[0]
+        while pos < nh:
+            g = self._group
+            if self._open_count or nh - pos < g:  # fill the open group first
+                take = min(g - self._open_count, nh - pos)
+                self._open_sum = _running(self._open_sum, humps[pos:pos + take])
+                self._open_count += take
+                pos += take
+                if self._open_count < g:
+                    break
+                self._close_blocks(self._open_sum[None] / (g * self._hump_sum))
                 self._open_sum = np.zeros(6)
                 self._open_count = 0
-                if len(self._complete) >= self.max_blocks:
-                    c = self._complete
-                    self._complete = [0.5 * (c[i] + c[i + 1]) for i in range(0, len(c), 2)]
-                    self._group *= 2
-        self._rise_pending = rise
+                continue
+            r = min((nh - pos) // g, self.max_blocks - len(self._complete))
+            h3 = humps[pos:pos + r * g].reshape(r, g, 6)
+            sums = np.concatenate([np.zeros((r, 1, 6)), h3], axis=1).sum(axis=1)
+            self._close_blocks(sums / (g * self._hump_sum))
+            pos += r * g
+
+    def _close_blocks(self, means: np.ndarray) -> None:
+        self._complete.extend(means)
+        if len(self._complete) >= self.max_blocks:
+            c = self._complete
+            self._complete = [0.5 * (c[i] + c[i + 1]) for i in range(0, len(c), 2)]
+            self._group *= 2
 
     def summary(self) -> SegmentSummary:
         """Means and their covariance as of the newest sample; ValueError when empty."""

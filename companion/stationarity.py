@@ -38,6 +38,15 @@ How it decides (all on the IMU's own sample clock; identical for any batch split
   used, if the within-block noise is no more than PRIOR_NOISE_RATIO times what it was then (same
   vibration environment): a block-mean variance cannot be learnt from one second of data.
 
+How it is computed. :meth:`StationarityDetector.step` takes one sample and does the work of a
+block when one completes (the live path). :meth:`StationarityDetector.process` takes arrays and
+handles a run of complete blocks at once (replay): the block moments from exact integer sums and
+correctly rounded quotients, the sliding reference as cumulative sums over the block moments, the
+per-sample test bounded per block from the block's extremes, the acquisition test bounded from the
+safe side on every window. Blocks where something may be decided (a transition, or a bound that
+cannot rule one out) go through the same per-block code as step(); everything else is the same
+arithmetic in the same order, so both give the same decisions and the same state, bit for bit.
+
 Limits. Inertial sensors cannot see them: constant velocity looks exactly like rest, and a turn
 steadier and slower than ``detector_max_rate_deg_s`` passes the acquisition test (the estimator's
 Earth-rate consistency check, companion.estimate, catches the latter). And in the first rest of a
@@ -73,6 +82,16 @@ MIN_BLOCK_TEST_BLOCKS = 64  # rest blocks before the block-mean test runs (its v
 PRIOR_NOISE_RATIO = 2.0  # a previous rest's block scatter applies while the noise is within this
 INITIAL_VARIANCE_INFLATION = 2.0  # s^2 from only J blocks is uncertain: be less sensitive at first
 _QUANTA = (GYRO_QUANTUM_RAD_S,) * 3 + (ACCEL_QUANTUM_M_S2,) * 3
+# Array path: runs of complete blocks are processed at once (see StationarityDetector._fast).
+FAST_MIN_BLOCKS = 4  # fewer complete blocks in a batch: the per-block path is as cheap
+FAST_MIN_HORIZON = 32  # blocks looked ahead at first and after a decision, doubling after each
+FAST_MAX_HORIZON = 2048  # and at most (memory: 6 x 2048 x block_len values per array)
+_EXACT_LIMIT = 2**52  # |y| below this: the vectorised block moments are exact (_round_div)
+_POW2 = np.left_shift(1, np.arange(63, dtype=np.int64))  # 2^0 .. 2^62, for bit lengths
+# Screening bounds of the vectorised acquisition test (StationarityDetector._moving_fast): a
+# relative slack far above float64 round-off, and the error of the approximate line-fit variance.
+_SCREEN_SLACK = 1e-9
+_LINE_VAR_ERROR = 2.0**-40  # times the block's plain variance (the error is below 2^-48 of it)
 
 
 # ----------------------------------------------------------------------------- chi-square
@@ -228,16 +247,23 @@ def quantize(omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray, gyro_lsb_rad_s: fl
     """
     w = np.asarray(omega_b_rad_s, dtype=np.float64)
     f = np.asarray(f_b_m_s2, dtype=np.float64)
-    aw, af = np.abs(w), np.abs(f)
-    forced = (aw > GYRO_CLIP_RAD_S).any(axis=1) | (af > ACCEL_CLIP_M_S2).any(axis=1)
+    x = np.empty((6, w.shape[0]))  # channel-major: the reductions below run over 6 long rows
+    x[:3] = w.T
+    x[3:] = f.T
+    ax = np.abs(x)
+    over_g, over_a = ax[:3] > GYRO_CLIP_RAD_S, ax[3:] > ACCEL_CLIP_M_S2
+    forced = over_g.any(axis=0) | over_a.any(axis=0)
     if gyro_lsb_rad_s > 0.0:
-        forced |= (aw >= INT16_SATURATION_LSB * gyro_lsb_rad_s).any(axis=1)
+        forced |= (ax[:3] >= INT16_SATURATION_LSB * gyro_lsb_rad_s).any(axis=0)
     if accel_lsb_m_s2 > 0.0:
-        forced |= (af >= INT16_SATURATION_LSB * accel_lsb_m_s2).any(axis=1)
-    v = np.empty((6, w.shape[0]), dtype=np.int64)
-    v[:3] = (np.clip(w, -GYRO_CLIP_RAD_S, GYRO_CLIP_RAD_S) * _GYRO_SCALE).T
-    v[3:] = (np.clip(f, -ACCEL_CLIP_M_S2, ACCEL_CLIP_M_S2) * _ACCEL_SCALE).T
-    return v, forced
+        forced |= (ax[3:] >= INT16_SATURATION_LSB * accel_lsb_m_s2).any(axis=0)
+    if over_g.any():
+        np.clip(x[:3], -GYRO_CLIP_RAD_S, GYRO_CLIP_RAD_S, out=x[:3])
+    if over_a.any():
+        np.clip(x[3:], -ACCEL_CLIP_M_S2, ACCEL_CLIP_M_S2, out=x[3:])
+    x[:3] *= _GYRO_SCALE  # powers of two: exact
+    x[3:] *= _ACCEL_SCALE
+    return x.astype(np.int64), forced
 
 
 def block_moments(y_block: np.ndarray) -> tuple[list[float], list[float], list[float]]:
@@ -272,6 +298,144 @@ def block_moments(y_block: np.ndarray) -> tuple[list[float], list[float], list[f
     return means, variances, detrended
 
 
+def _round_div(q: np.ndarray, rem: np.ndarray, d: int) -> np.ndarray:
+    """The float64 nearest to q + rem / d (ties to even), as Python's int / int rounds it.
+
+    q int64 with |q| < 2^53, 0 <= rem < d <= 2^22. Small |q| (< 2^52 / d): the numerator
+    q d + rem is below 2^53, exact in float64, and one IEEE division rounds it correctly. Larger
+    |q|: the result is >= 2^51 / d in magnitude, so the rounding boundaries near it (midpoints
+    between doubles) are multiples of 2^-p with 2^p <= 8 d. rem / d is either one of them (then
+    fl(rem / d) is exact) or at least 1 / (d 2^p) >= 2^-47 away from all, while fl(rem / d) is
+    within 2^-54 of it: q + fl(rem / d), rounded once, is on the same side of every boundary.
+    """
+    small = np.abs(q) < (1 << 52) // d
+    exact = np.where(small, q, 0) * d + rem
+    big = q.astype(np.float64) + rem.astype(np.float64) / d
+    return np.where(small, exact.astype(np.float64) / d, big)
+
+
+def _sum_channels(terms: list[np.ndarray]) -> np.ndarray:
+    """terms[0] + terms[1], then += terms[2] .. terms[5]: the order of _statistic and step()."""
+    out = terms[0] + terms[1]
+    for t in terms[2:]:
+        out += t
+    return out
+
+
+class _ManyMoments(NamedTuple):
+    """Per block and channel, (K, 6) each: see :func:`block_moments_many`."""
+
+    mean: np.ndarray
+    var: np.ndarray
+    var_line: np.ndarray | None  # approximate; None when not asked for
+    y_min: np.ndarray  # int64: smallest and largest y of the block
+    y_max: np.ndarray
+
+
+def _moments_many(y_blocks: np.ndarray, line: bool) -> _ManyMoments | None:
+    """:func:`block_moments_many`, plus each block's y range; the line fit only if ``line``."""
+    b = y_blocks.shape[2]
+    y0 = y_blocks[:, :, 0]
+    y_max = y_blocks.max(axis=2)
+    y_min = y_blocks.min(axis=2)
+    if y0.size and max(int(y_max.max()), -int(y_min.min())) >= _EXACT_LIMIT:
+        return None
+    span = np.maximum(y_max - y0, y0 - y_min)  # max |y - y0|
+    z = y_blocks - y0[:, :, None]
+    sh = np.searchsorted(_POW2, span, side="right") - 20  # bit_length(span) - 20
+    np.maximum(sh, 0, out=sh)
+    if sh.any():
+        z >>= sh[:, :, None]
+    s1 = z.sum(axis=2)
+    s2 = np.einsum("ckb,ckb->ck", z, z)
+    # mean = (y0 b + s1 2^sh) / b without the (possibly > 2^63) numerator: q + rem / b
+    q1 = s1 // b
+    rp = (s1 - q1 * b) << sh
+    q2 = rp // b
+    mean = _round_div(y0 + (q1 << sh) + q2, rp - q2 * b, b)
+    syy = s2 * b - s1 * s1
+    b2 = b * b
+    var = np.ldexp(_round_div(syy // b2, syy % b2, b2), 2 * sh)
+    var_line = None
+    if line:
+        sk = z @ np.arange(b, dtype=np.int64)
+        k1 = b * (b - 1) // 2
+        k2 = (b - 1) * b * (2 * b - 1) // 6
+        sxx = b * k2 - k1 * k1
+        sxy = (sk * b - k1 * s1).astype(np.float64)
+        fit = syy.astype(np.float64) - sxy * sxy / sxx
+        var_line = (np.ldexp(np.maximum(fit, 0.0), 2 * sh) / b2).T
+    return _ManyMoments(mean.T, var.T, var_line, y_min.T, y_max.T)
+
+
+def block_moments_many(y_blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """:func:`block_moments` of K blocks at once: y_blocks int64 (6, K, b) -> three (K, 6) arrays.
+
+    Mean and variance are bit for bit those of :func:`block_moments` (the same integer sums, then
+    the correctly rounded quotients through :func:`_round_div`). The third, the variance about the
+    line, is approximate: within 2^-48 of the block's plain variance of the exact value (it feeds
+    only the screening of acquisition tests, which are then repeated exactly). None when some
+    |y| >= 2^52, beyond the exact range (then use block_moments).
+    """
+    m = _moments_many(y_blocks, True)
+    return None if m is None else (m.mean, m.var, m.var_line)
+
+
+def _pymax(x: np.ndarray, y) -> np.ndarray:
+    """Elementwise Python ``max(x, y)`` (x unless y > x), signed zeros included."""
+    return np.where(y > x, y, x)
+
+
+class _Ring:
+    """The reference ring: the newest ``cap`` committed rest blocks, a circular (cap, 6) buffer.
+
+    Per entry: dm = block mean of y - anchor, and the block's variance. Arrays, so that the
+    array path reads and rewrites it without converting Python lists.
+    """
+
+    __slots__ = ("_dm", "_head", "_size", "_var")
+
+    def __init__(self, cap: int):
+        self._dm = np.zeros((cap, 6))
+        self._var = np.zeros((cap, 6))
+        self._head = 0  # oldest entry
+        self._size = 0
+
+    def __len__(self) -> int:
+        return self._size
+
+    def clear(self) -> None:
+        self._head = self._size = 0
+
+    def push(self, dm: list[float], var: list[float]) -> tuple[list[float], list[float]] | None:
+        """Append an entry; when full, the oldest leaves and is returned as (dm, var)."""
+        cap = self._dm.shape[0]
+        if self._size == cap:
+            h = self._head
+            old = (self._dm[h].tolist(), self._var[h].tolist())
+            self._dm[h] = dm
+            self._var[h] = var
+            self._head = h + 1 if h + 1 < cap else 0
+            return old
+        pos = (self._head + self._size) % cap
+        self._dm[pos] = dm
+        self._var[pos] = var
+        self._size += 1
+        return None
+
+    def ordered(self) -> tuple[np.ndarray, np.ndarray]:
+        """(dm, var), (size, 6) each, oldest first."""
+        idx = (self._head + np.arange(self._size)) % self._dm.shape[0]
+        return self._dm[idx], self._var[idx]
+
+    def replace(self, dm: np.ndarray, var: np.ndarray) -> None:
+        """Set the entries (k <= cap rows, oldest first)."""
+        k = dm.shape[0]
+        self._dm[:k] = dm
+        self._var[:k] = var
+        self._head, self._size = 0, k
+
+
 class LowPass:
     """Trapezoid low-pass of 6 integer channels: two cascaded boxcars of M samples, exact.
 
@@ -295,8 +459,10 @@ class LowPass:
             return np.empty((6, 0), dtype=np.int64)
         hist = np.asarray(self._hist[self._pos:] + self._hist[:self._pos], dtype=np.int64)
         x = np.concatenate([hist.T, v], axis=1)
-        inc = x[:, 2 * m:] - 2 * x[:, m:m + n] + x[:, :n]
-        s = np.cumsum(inc, axis=1)
+        s = x[:, 2 * m:] - x[:, m:m + n]  # exact integers: the order of the terms is free
+        s -= x[:, m:m + n]
+        s += x[:, :n]
+        np.cumsum(s, axis=1, out=s)
         s += np.asarray(self._st[:6], dtype=np.int64)[:, None]
         t = np.cumsum(s, axis=1)
         t += np.asarray(self._st[6:], dtype=np.int64)[:, None]
@@ -333,7 +499,8 @@ class StationarityDetector:
 
     Both entry points run the same arithmetic (exact integers up to the per-sample float test,
     which is written out in the same order in both), so any mix of them on any batch split gives
-    the same decisions, bit for bit.
+    the same decisions, bit for bit. :meth:`process` vectorises runs of uneventful blocks (module
+    docstring, "How it is computed"); its cost per sample is well below a microsecond.
     """
 
     def __init__(self, cfg: DetectorConfig):
@@ -364,7 +531,7 @@ class StationarityDetector:
         self._blk_forced = False
         self._acq: deque = deque(maxlen=cfg.settle_blocks)
         self._pending: deque = deque()
-        self._ring: deque = deque()
+        self._ring = _Ring(cfg.reference_blocks)
         self._anchor = [0.0] * 6
         self._sums = [[0.0] * 6 for _ in range(3)]  # sum(mu - anchor), sum((mu - anchor)^2), sum v
         self._commits = 0
@@ -377,6 +544,7 @@ class StationarityDetector:
         self._a_block: list[float] | None = None  # 1 / variance of a block mean at rest
         self._prior: tuple[list[float], list[float]] | None = None  # (a_block, within) of a rest
         self._within = [0.0] * 6  # within-block noise of y measured when this rest was acquired
+        self._horizon = FAST_MIN_HORIZON  # blocks the array path looks ahead (speed only)
 
     def _white_fractions(self, b: int) -> tuple[float, float]:
         """For white input: Var(block mean of y) / Var(y), and the share of Var(y) a straight
@@ -418,20 +586,32 @@ class StationarityDetector:
                              self.cfg.accel_lsb_m_s2)
         self.forced_count += int(np.count_nonzero(forced))
         y = self._lowpass.run(v)
-        yf = None  # float copy of y, made when a rest needs the per-sample test
         out: list[Transition] = []
         n, i = y.shape[1], 0
         if self.n < self._first_valid:
             i = min(self._first_valid - self.n, n)
             self.n += i
         cfg = self.cfg
+        b = cfg.block_len
+        per_block_until = 0
         while i < n:
+            if (self._blk_len == 0 and self.state != "waiting" and i >= per_block_until
+                    and n - i >= FAST_MIN_BLOCKS * b):
+                k = min((n - i) // b, self._horizon)
+                done = self._fast(y, forced, i, k)
+                if done is None:  # beyond the exact range: these blocks one by one
+                    per_block_until = i + k * b
+                    continue
+                i += done * b
+                if done == k:
+                    if k == self._horizon:
+                        self._horizon = min(2 * k, FAST_MAX_HORIZON)
+                    continue
+                self._horizon = FAST_MIN_HORIZON  # block i may decide: the per-block path
             stop = min(n, i + cfg.block_len - self._blk_len)
             seg, fseg = y[:, i:stop], forced[i:stop]
             if self.state == "rest":
-                if yf is None:
-                    yf = y.astype(np.float64)
-                bad = self._statistic(yf[:, i:stop]) > self._gamma
+                bad = self._statistic(seg) > self._gamma
                 bad |= fseg
                 if bad.any():
                     j = int(np.argmax(bad))
@@ -453,17 +633,243 @@ class StationarityDetector:
                     out.append(tr)
         return out
 
+    # ------------------------------------------------------------------ runs of whole blocks
+
+    def _fast(self, y: np.ndarray, forced: np.ndarray, i: int, k: int) -> int | None:
+        """Blocks i .. i + k B of the batch (block-aligned, state rest or moving), all at once.
+
+        Returns how many leading blocks were decided "nothing happens" and applied, with the
+        state left exactly as the per-block path leaves it; the next block, if any, may hold a
+        decision and goes through the per-block path. None: values beyond the exact range.
+        """
+        b = self.cfg.block_len
+        y3 = y[:, i:i + k * b].reshape(6, k, b)
+        rest = self.state == "rest"
+        m = _moments_many(y3, not rest)
+        if m is None:
+            return None
+        f2 = forced[i:i + k * b].reshape(k, b)
+        if rest:
+            done = self._rest_fast(m, y3, f2)
+        else:
+            done = self._moving_fast(y3, m.mean, m.var, m.var_line, f2.any(axis=1))
+        self.n += done * b
+        return done
+
+    def _rest_fast(self, m: _ManyMoments, y3: np.ndarray, forced: np.ndarray) -> int:
+        """Rest: the commits of _finish_block/_commit for K blocks as array recurrences.
+
+        Every float operation is the per-block path's, in its order: running sums as cumulative
+        sums over interleaved (+new, -oldest) terms (np.cumsum adds strictly left to right), the
+        exact recomputation every R commits by the same code (_recompute), then r, s^2, 1/s^2
+        and the block-test weights per commit, elementwise. Each block is tested against the
+        reference in force during it. The first block that holds a sample above gamma, or whose
+        block test might trigger (screened: Python's x ** 2 and x * x may differ in the last
+        bit), is left to the per-block path; the state is that after the block before it.
+        """
+        cfg = self.cfg
+        mu, var = m.mean, m.var
+        nblk = mu.shape[0]
+        big_t, big_r = cfg.trim_blocks, cfg.reference_blocks
+        anchor = np.array(self._anchor)
+        p0 = len(self._pending)
+        cmu, cvar = mu, var
+        if p0:
+            cmu = np.concatenate([np.array([e[0] for e in self._pending]), mu])
+            cvar = np.concatenate([np.array([e[1] for e in self._pending]), var])
+        ncom = max(0, p0 + nblk - big_t)  # commit c ends block c + big_t - p0 of this run
+        c0, l0 = self._commits, len(self._ring)
+        ring_dm, ring_var = self._ring.ordered()
+        r0, a0, ab0 = np.array(self.r), np.array(self.a), self._a_block
+        e_dm = e_var = None
+        if ncom:
+            dm = cmu[:ncom] - anchor
+            cv = cvar[:ncom]
+            if l0:
+                e_dm = np.concatenate([ring_dm, dm])
+                e_var = np.concatenate([ring_var, cv])
+            else:
+                e_dm, e_var = dm, cv
+            g = c0 + 1 + np.arange(ncom)  # the commit counter after each commit
+            kl = np.minimum(g, big_r)  # ring length after it
+            pop = l0 + np.arange(ncom) - big_r  # index in e_* of the entry that leaves, if >= 0
+            has_pop = (pop >= 0)[:, None]
+            o_dm = np.where(has_pop, e_dm[np.maximum(pop, 0)], 0.0)  # -0.0 added: a no-op
+            o_var = np.where(has_pop, e_var[np.maximum(pop, 0)], 0.0)
+            # running sums s1 | s2 | sv side by side: rows +new, -oldest, +new, -oldest, ..
+            # (adding -0.0 where nothing leaves is exact: x + -0.0 == x for every x)
+            steps = np.empty((2 * ncom, 18))
+            steps[0::2, :6], steps[0::2, 6:12], steps[0::2, 12:] = dm, dm * dm, cv
+            steps[1::2, :6], steps[1::2, 6:12], steps[1::2, 12:] = -o_dm, -(o_dm * o_dm), -o_var
+            run = np.empty((ncom, 18))
+            fl = np.empty((ncom, 6))
+            prev = np.concatenate([np.array(x) for x in self._sums])
+            floors = np.array(self._floors)
+            resets = np.nonzero(g % big_r == 0)[0].tolist()  # recomputed exactly there
+            start = 0
+            for stop in [*resets, ncom - 1]:
+                if stop < start:
+                    continue
+                acc = np.concatenate([prev[None], steps[2 * start:2 * stop + 2]])
+                run[start:stop + 1] = np.cumsum(acc, axis=0)[2::2]
+                fl[start:stop + 1] = floors
+                if resets and stop == resets[0]:
+                    resets.pop(0)
+                    lo = l0 + stop + 1 - big_r
+                    exact = self._recompute(e_dm[lo:lo + big_r], e_var[lo:lo + big_r])
+                    run[stop] = exact[0] + exact[1] + exact[2]
+                    floors = np.array(self._floors_of(exact[0], big_r))
+                    fl[stop] = floors
+                prev = run[stop]
+                start = stop + 1
+            s1, s2, sv = run[:, :6], run[:, 6:12], run[:, 12:]
+            # _commit's tail, elementwise
+            k_f = kl[:, None].astype(np.float64)
+            mean_dm = s1 / k_f
+            scatter = _pymax(s2 / k_f - mean_dm * mean_dm, 0.0)
+            var_y = _pymax(sv / k_f + scatter, fl)
+            r_c = anchor + mean_dm
+            a_c = 1.0 / var_y
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inflate = (1.0 + 2.0 * np.sqrt(2.0 / k_f)) * k_f / (k_f - 1.0)
+                ab_c = 1.0 / (_pymax(scatter, self._kappa * fl) * inflate)
+            ok_r = kl >= MIN_REFERENCE_BLOCKS
+            ok_ab = kl >= MIN_BLOCK_TEST_BLOCKS
+        else:
+            r_c = a_c = ab_c = np.empty((0, 6))
+            ok_r = ok_ab = np.zeros(0, dtype=bool)
+        # the reference in force during block k: the newest commit that set it before block k
+        before = np.clip(np.arange(nblk) - (big_t - p0), 0, ncom)  # commits before block k
+        idx = np.arange(ncom)
+        last_r_all = np.maximum.accumulate(np.where(ok_r, idx, -1)) if ncom else idx
+        last_ab_all = np.maximum.accumulate(np.where(ok_ab, idx, -1)) if ncom else idx
+        last_r = np.concatenate([[-1], last_r_all])[before]
+        last_ab = np.concatenate([[-1], last_ab_all])[before]
+        r_blk = np.vstack([r0, r_c])[last_r + 1]
+        a_blk = np.vstack([a0, a_c])[last_r + 1]
+        # Per-sample statistic. Every step of it (int -> float, - r, squaring, * a >= 0, adding
+        # non-negative terms) is monotone in floating point, so evaluated at the block's y_min or
+        # y_max per channel it bounds every sample of the block: only blocks whose bound exceeds
+        # gamma need the per-sample evaluation (a few per thousand at rest).
+        terms = []
+        for c in range(6):
+            hi = m.y_max[:, c] - r_blk[:, c]  # int64 - float64: the cast of astype, then -
+            lo = m.y_min[:, c] - r_blk[:, c]
+            hi *= hi
+            lo *= lo
+            terms.append(_pymax(hi, lo) * a_blk[:, c])
+        bound = _sum_channels(terms)
+        event = forced.any(axis=1)
+        check = np.nonzero((bound > self._gamma) & ~event)[0]
+        if check.size:
+            stat = self._block_statistic(y3[:, check], r_blk[check], a_blk[check])
+            event[check] = (stat > self._gamma).any(axis=1)
+        # block test at each block end, with the reference before that block's commit
+        has_ab = last_ab >= 0 if ab0 is None else np.ones(nblk, dtype=bool)
+        if has_ab.any():
+            ab_blk = np.vstack([np.zeros(6) if ab0 is None else np.array(ab0), ab_c])[last_ab + 1]
+            dev = mu - r_blk
+            t = dev * dev * ab_blk
+            approx = t[:, 0] + t[:, 1] + t[:, 2] + t[:, 3] + t[:, 4] + t[:, 5]
+            event |= has_ab & (approx > self._gamma_block * (1.0 - _SCREEN_SLACK))
+        done = int(np.argmax(event)) if event.any() else nblk
+        # the state after block done - 1
+        ncom_done = min(max(0, done - (big_t - p0)), ncom)
+        self._pending = deque(zip(cmu[ncom_done:p0 + done].tolist(),
+                                  cvar[ncom_done:p0 + done].tolist(), strict=True))
+        if ncom_done:
+            c = ncom_done - 1
+            hi = l0 + ncom_done
+            lo = max(0, hi - big_r)
+            self._ring.replace(e_dm[lo:hi], e_var[lo:hi])
+            self._sums = [s1[c].tolist(), s2[c].tolist(), sv[c].tolist()]
+            self._commits = c0 + ncom_done
+            self._floors = fl[c].tolist()
+            cr = int(last_r_all[c])
+            if cr >= 0:
+                self._set_reference(r_c[cr].tolist(), var_y[cr].tolist())
+            cab = int(last_ab_all[c])
+            if cab >= 0:
+                self._a_block = ab_c[cab].tolist()
+                self._prior = (self._a_block, self._within)
+        return done
+
+    @staticmethod
+    def _block_statistic(y3: np.ndarray, r: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """The per-sample statistic of blocks (6, K, B) under their own r, a (K, 6): the
+        operations of _statistic in its order, one channel at a time."""
+        terms = []
+        for c in range(6):
+            d = y3[c] - r[:, c:c + 1]  # int64 - float64: the cast of astype, then -
+            d *= d
+            d *= a[:, c:c + 1]
+            terms.append(d)
+        return _sum_channels(terms)
+
+    def _moving_fast(self, y3: np.ndarray, mu: np.ndarray, var: np.ndarray,
+                     var_line: np.ndarray, forced: np.ndarray) -> int:
+        """Not at rest: skip the blocks whose acquisition test surely fails.
+
+        The test of :meth:`_try_acquire` on every window of J blocks is bounded from the safe
+        side (within-block noise from above, deviations from below, relative slack for the
+        rest) so that a window it rejects is rejected by the exact test too. The first window
+        it cannot reject ends the run; the settle ring is rebuilt from exact block moments.
+        """
+        cfg = self.cfg
+        nj = cfg.settle_blocks
+        nblk = mu.shape[0]
+        a0 = len(self._acq)
+        old = list(self._acq)
+        if a0:  # the windows reach back into the settle ring
+            mu = np.concatenate([np.array([e[0] for e in old]), mu])
+            var = np.concatenate([np.array([e[1] for e in old]), var])
+            var_line = np.concatenate([np.array([e[2] for e in old]), var_line])
+            forced = np.concatenate([np.array([e[3] for e in old], dtype=bool), forced])
+        first = max(0, nj - 1 - a0)  # first block whose end runs the test
+        done = nblk
+        if first < nblk:
+            ends = a0 + np.arange(first, nblk)  # newest entry of each window
+            win = ends[:, None] - (nj - 1) + np.arange(nj)  # (W, J) entries
+            maybe = self._screen_acquire(mu[win], var[win], var_line[win], forced[win])
+            if maybe.any():
+                done = first + int(np.argmax(maybe))
+        # the settle ring after block done - 1, from exact moments
+        entries = old[max(0, a0 + done - nj):]
+        for k in range(max(0, done - nj), done):
+            entries.append((*block_moments(y3[:, k, :]), bool(forced[a0 + k])))
+        self._acq = deque(entries[-nj:], maxlen=nj)
+        return done
+
+    def _screen_acquire(self, mu: np.ndarray, var: np.ndarray, var_line: np.ndarray,
+                        forced: np.ndarray) -> np.ndarray:
+        """For windows (W, J, 6): False where _try_acquire surely returns False."""
+        cfg = self.cfg
+        nj = mu.shape[1]
+        lo, hi = 1.0 - _SCREEN_SLACK, 1.0 + _SCREEN_SLACK
+        r = mu.sum(axis=1) / nj
+        # |r_exact - r| (any summation order) and the subtraction's rounding stay below this
+        delta = nj * 2.0**-45 * np.abs(mu).max(axis=1)
+        dev = np.maximum(np.abs(mu - r[:, None]) - delta[:, None], 0.0)
+        dev2 = dev * dev
+        scatter = dev2.sum(axis=1) / nj
+        k_g, k_a = self._to_si[0], self._to_si[3]
+        fail = forced.any(axis=1)
+        fail |= np.sqrt((r[:, :3] ** 2).sum(axis=1)) * k_g * lo > cfg.max_rate_rad_s
+        fail |= np.sqrt(scatter[:, :3].sum(axis=1)) * k_g * lo > cfg.max_rate_jitter_rad_s
+        fail |= np.sqrt(scatter[:, 3:].sum(axis=1)) * k_a * lo > cfg.max_accel_jitter_m_s2
+        noise = (var_line.sum(axis=1) + _LINE_VAR_ERROR * var.sum(axis=1)) / nj
+        within = np.maximum(noise / (1.0 - self._kappa_line),
+                            self._floor_many(np.abs(r) + delta)) * hi
+        q = (dev2 / (self._kappa * within[:, None])).sum(axis=(1, 2))
+        fail |= q * lo > self._q_settle
+        return ~fail
+
     def _statistic(self, y: np.ndarray) -> np.ndarray:
         # the same operations in the same order as step(): ((d*d)*a) per channel, then summed
-        # channel 0, 1, .., 5 left to right, so both paths agree to the last bit
+        # channel 0, 1, .., 5 left to right, so both paths agree to the last bit. y is int64:
+        # numpy converts it to float64 as int - float does in step()
         d = y - self._r_col
-        terms = d * d * self._a_col
-        out = terms[0] + terms[1]
-        out += terms[2]
-        out += terms[3]
-        out += terms[4]
-        out += terms[5]
-        return out
+        return _sum_channels(list(d * d * self._a_col))
 
     def _append_array(self, seg: np.ndarray, forced: bool) -> None:
         if self._blk_rows:
@@ -647,14 +1053,38 @@ class StationarityDetector:
         self._r_col = np.array(self.r).reshape(6, 1)
         self._a_col = np.array(self.a).reshape(6, 1)
 
+    @staticmethod
+    def _recompute(dm: np.ndarray, var: np.ndarray) -> tuple[list[float], list[float], list[float]]:
+        """The running sums over the reference ring's (k, 6) entries, summed afresh.
+
+        Both paths call this. np.cumsum adds strictly left to right from 0.0 (what Python's
+        sum() of floats does up to 3.11), np.float_power is the C library's pow (what x ** 2 is).
+        """
+        zero = np.zeros((1, 6))
+        s1 = np.cumsum(np.concatenate([zero, dm]), axis=0)[-1]
+        s2 = np.cumsum(np.concatenate([zero, np.float_power(dm, 2.0)]), axis=0)[-1]
+        sv = np.cumsum(np.concatenate([zero, var]), axis=0)[-1]
+        return s1.tolist(), s2.tolist(), sv.tolist()
+
+    def _floors_of(self, s1: list[float], k: int) -> list[float]:
+        return [self._floor(c, self._anchor[c] + s1[c] / k) for c in range(6)]
+
+    def _floor_many(self, r_abs: np.ndarray) -> np.ndarray:
+        """:meth:`_floor` for (W, 6) |r| at once, to within a few ulps (screening only)."""
+        q = np.array(_QUANTA)
+        x = r_abs * np.array(self._to_si)
+        lsb2 = np.array(self._lsb) ** 2 / 12.0
+        var_si = np.maximum(np.maximum(lsb2, (x * 2.0**-23) ** 2 / 12.0), (16.0 * q) ** 2)
+        return var_si / (q * q) * self._w2
+
     def _commit(self, mu: list[float], var: list[float]) -> None:
         """A rest block older than the edge trim updates the reference r and the noise s^2."""
         dm = [m - a for m, a in zip(mu, self._anchor, strict=True)]
         ring = self._ring
-        ring.append((dm, var))
+        popped = ring.push(dm, var)
         s1, s2, sv = self._sums
-        if len(ring) > self.cfg.reference_blocks:
-            odm, ovar = ring.popleft()
+        if popped is not None:
+            odm, ovar = popped
             s1 = [x + d - o for x, d, o in zip(s1, dm, odm, strict=True)]
             s2 = [x + d * d - o * o for x, d, o in zip(s2, dm, odm, strict=True)]
             sv = [x + v - o for x, v, o in zip(sv, var, ovar, strict=True)]
@@ -664,10 +1094,8 @@ class StationarityDetector:
             sv = [x + v for x, v in zip(sv, var, strict=True)]
         self._commits += 1
         if self._commits % self.cfg.reference_blocks == 0:  # bound the running-sum round-off
-            s1 = [sum(b[0][c] for b in ring) for c in range(6)]
-            s2 = [sum(b[0][c] ** 2 for b in ring) for c in range(6)]
-            sv = [sum(b[1][c] for b in ring) for c in range(6)]
-            self._floors = [self._floor(c, self._anchor[c] + s1[c] / len(ring)) for c in range(6)]
+            s1, s2, sv = self._recompute(*ring.ordered())
+            self._floors = self._floors_of(s1, len(ring))
         self._sums = [s1, s2, sv]
         k = len(ring)
         if k < MIN_REFERENCE_BLOCKS:

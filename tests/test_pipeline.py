@@ -352,3 +352,50 @@ def test_live_service_batches_of_one_sample_give_the_replay_events(taxi_rest_dri
     assert canon(single) == canon(whole)
     kinds = {type(e).__name__ for e in whole}
     assert kinds == {"StateChanged", "MotionStarted", "FixUpdate", "SegmentEnded"}
+
+
+def rests_and_pushes(rate=100.0, seed=4):
+    """Rests of 75 s and 65 s (longer than detector_reference_s: the detector's reference ring
+    wraps), each ended by a 2 s half-sine push of 0.5 m/s^2 peak, then 10 s of rest.
+    Returns t, w, f and the times the pushes start."""
+    t0, parts, starts = 50.0, [], []
+    for k, (rest_s, push) in enumerate(((75.0, True), (65.0, True), (10.0, False))):
+        t, w, f = rest_stream(rate, rest_s + (2.0 if push else 0.0), seed + k, t0)
+        if push:
+            n = int(rest_s * rate)
+            f[n:, 0] += 0.5 * np.sin(np.pi * (t[n:] - t[n]) / 2.0)
+            starts.append(t[n])
+        parts.append((t, w, f))
+        t0 = t[-1] + 1.0 / rate
+    return (*(np.concatenate(p) for p in zip(*parts, strict=True)), starts)
+
+
+@pytest.fixture(scope="module")
+def pushes():
+    t, w, f, starts = rests_and_pushes()
+    cfg = PipelineSettings(min_rest_s=10.0, update_interval_s=7.0, **NAV)
+    return cfg, t, w, f, starts, run(cfg, t, w, f)[1]
+
+
+def test_long_rests_events_are_on_the_truth(pushes):
+    _, t, _, _, starts, events = pushes
+    assert [e.cause for e in of(events, SegmentEnded)] == ["motion", "motion", "end of log"]
+    moved = [e.t_s for e in of(events, MotionStarted) if e.t_s > t[0] + 5.0]
+    assert len(moved) == 2
+    for m, s in zip(moved, starts, strict=True):
+        assert 0.0 <= m - s < 0.1  # 0.08 m/s^2 after 0.1 s: ~100 sigma of the low-passed noise
+    assert len(of(events, FixUpdate)) >= 15
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_long_rests_any_batch_split_gives_identical_events(pushes, data):
+    """Batches of every size, from one big one to single samples (the live path), over rests
+    where the detector's vectorised path runs the reference through several full windows."""
+    cfg, t, w, f, _, whole = pushes
+    n = len(t)
+    cuts = data.draw(st.lists(st.integers(1, n - 1), max_size=20))
+    start = data.draw(st.integers(0, n - 3000))
+    cuts = [*cuts, *range(start, start + data.draw(st.integers(0, 3000)))]
+    _, split = run(cfg, t, w, f, cuts=cuts)
+    assert canon(split) == canon(whole)

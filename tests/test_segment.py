@@ -191,3 +191,59 @@ def test_bad_input_is_a_clear_error():
         SegmentStats(10, 10, sample_period_s=0.01).add(
             np.zeros(3), np.zeros((3, 2)), np.zeros((3, 3))
         )
+
+
+def direct_batch_means(x: np.ndarray, hop: int, max_blocks: int) -> tuple[np.ndarray, int]:
+    """The module docstring's batch means written out sample by sample: Hann humps of 2 hop
+    samples every hop samples, g of them per block, neighbours merged when max_blocks are full."""
+    h = hann(2 * hop)
+    blocks, group, open_sum, count = [], 1, np.zeros(6), 0
+    for j in range(1, x.shape[0] // hop):
+        open_sum = open_sum + h @ x[(j - 1) * hop:(j + 1) * hop]
+        count += 1
+        if count == group:
+            blocks.append(open_sum / (group * h.sum()))
+            open_sum, count = np.zeros(6), 0
+            if len(blocks) >= max_blocks:
+                blocks = [0.5 * (blocks[i] + blocks[i + 1]) for i in range(0, len(blocks), 2)]
+                group *= 2
+    return np.array(blocks), group
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    n=st.integers(200, 4000),
+    hop=st.integers(2, 40),
+    taper=st.integers(0, 300),
+    max_blocks=st.sampled_from([4, 8, 16]),
+    cuts=st.lists(st.integers(1, 3999), max_size=30),
+    singles=st.integers(0, 300),
+    seed=st.integers(0, 2**16),
+)
+def test_long_segment_is_identical_for_any_split(n, hop, taper, max_blocks, cuts, singles, seed):
+    """Many hops per add (the replay) against few, and stretches of one-sample adds (live);
+    the block means match a direct computation, and the covariance its documented formula."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    x = rng.standard_normal((n, 6)) * [1e-5, 2e-5, 3e-5, 0.01, 0.02, 0.03] + [7e-5, 0, -5e-5,
+                                                                               0.1, 0.2, -9.8]
+    kw = dict(sample_period_s=0.01, max_blocks=max_blocks, min_blocks=2)
+    whole = SegmentStats(taper, hop, **kw)
+    feed(whole, t, x)
+    split = SegmentStats(taper, hop, **kw)
+    start = int(rng.integers(0, n))
+    feed(split, t, x, [*cuts, *range(start, min(n, start + singles))])
+    a, b = whole.summary(), split.summary()
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa, fb)
+    means, group = direct_batch_means(x - x[0], hop, max_blocks)
+    assert a.blocks == (len(means) if len(means) >= 2 else 0)
+    if a.blocks:
+        np.testing.assert_allclose(np.asarray(whole._complete), means, rtol=1e-9, atol=1e-15)
+        d = means - means.mean(axis=0)
+        scatter = d.T @ d / (len(means) - 1)
+        u1, u2 = group * hop, (group - 0.25) * hop  # sum u, sum u^2 (module docstring)
+        cov = scatter * u1 * u1 / u2 * a.variance_factor
+        np.testing.assert_allclose(a.cov_omega_rad2_s2, cov[:3, :3], rtol=1e-9, atol=1e-30)
+        np.testing.assert_allclose(a.cov_f_m2_s4, cov[3:, 3:], rtol=1e-9, atol=1e-30)
+        assert a.block_s == pytest.approx(group * hop * 0.01)

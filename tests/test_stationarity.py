@@ -1,5 +1,6 @@
 """Stationarity detection: exact building blocks, split invariance, decisions on simulated truth."""
 
+import copy
 import itertools
 import math
 from fractions import Fraction
@@ -15,7 +16,9 @@ from companion.stationarity import (
     DetectorConfig,
     LowPass,
     StationarityDetector,
+    _round_div,
     block_moments,
+    block_moments_many,
     chi2_isf,
     chi2_sf,
     quantize,
@@ -358,3 +361,161 @@ def test_noise_learnt_at_the_previous_rest_catches_a_slow_push_under_vibration()
     assert 0.0 < t3[trs[1].index - 6050] - 125.0 < 1.0  # indices count from the first sample
     fresh = detector(rate).process(w3, f3)  # no earlier rest: the documented blind spot
     assert [tr.kind for tr in fresh] == ["rest"]
+
+
+# ----------------------------------------------------------------------------- the array path
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    b=st.sampled_from([4, 5, 25, 37, 250, 2048]),
+    k=st.integers(1, 4),
+    scale=st.sampled_from([0, 1, 1000, 2**20, 2**30, 2**40, 2**45]),
+    offset=st.integers(-(2**51), 2**51),
+    ramp=st.booleans(),
+    seed=st.integers(0, 2**16),
+)
+def test_block_moments_many_is_block_moments_bit_for_bit(b, k, scale, offset, ramp, seed):
+    rng = np.random.default_rng(seed)
+    y = (rng.standard_normal((6, k, b)) * scale).astype(np.int64) + offset
+    if ramp:  # a steady trend: large spans, the line fit absorbs most of the variance
+        y += np.arange(b) * rng.integers(-(2**30), 2**30, size=(6, k, 1))
+    y = np.clip(y, -(2**52) + 1, 2**52 - 1)
+    mean, var, var_line = block_moments_many(y)
+    for j in range(k):
+        m, v, line = block_moments(y[:, j, :])
+        assert mean[j].tolist() == m and var[j].tolist() == v  # identical, not merely close
+        # the line-fit variance is approximate, within 2^-48 of the block's variance
+        np.testing.assert_allclose(var_line[j], line, rtol=0, atol=2.0**-48 * max(v) + 1e-300)
+    assert block_moments_many(np.full((6, 1, b), 2**52)) is None  # beyond the exact range
+
+
+@settings(max_examples=60, deadline=None)
+@given(d=st.integers(1, 2**22), seed=st.integers(0, 2**32 - 1))
+def test_round_div_rounds_like_python_integer_division(d, seed):
+    rng = np.random.default_rng(seed)
+    edge = (1 << 52) // d  # where _round_div switches between its two methods
+    q = np.concatenate([
+        rng.integers(-(2**53) + 1, 2**53, 200),
+        rng.integers(-edge - 3, edge + 3, 200),
+        np.array([edge - 1, edge, -edge, 1 - edge, 0, 2**53 - 1, 1 - 2**53]),
+    ]).astype(np.int64)
+    rem = rng.integers(0, d, q.shape[0]).astype(np.int64)
+    rem[:3] = [0, d - 1, d // 2]
+    got = _round_div(q, rem, d).tolist()
+    # truth: Python divides integers with correct rounding
+    assert got == [(int(qi) * d + int(ri)) / d for qi, ri in zip(q, rem, strict=True)]
+
+
+def detector_state(det: StationarityDetector):
+    """What a later sample's decision depends on (both paths must leave the same)."""
+    ring = [x.tolist() for x in det._ring.ordered()]
+    return (det.state, det.n, det.r, det.a, det.s2, det._a_block, det._prior, det._sums,
+            det._commits, det._floors, list(det._pending), ring, list(det._acq), det._anchor,
+            det._within, det.forced_count, det._blk_len, det._lowpass._st)
+
+
+def rests_and_motions(rate: float, seed: int):
+    """Three rests of 70 to 150 s (the reference ring of 60 s wraps and is summed afresh), each
+    ended by a burst of motion, then 10 s of rest; white noise of a navigation-grade IMU."""
+    rng = np.random.default_rng(seed)
+    w, f = [], []
+    for _ in range(3):
+        n, m = int(rate * rng.uniform(70, 150)), int(rate * rng.uniform(0.5, 5))
+        w += [rng.standard_normal((n, 3)) * 2e-5 + [4e-5, 3e-5, -5e-5],
+              rng.standard_normal((m, 3)) * 0.05]
+        f += [rng.standard_normal((n, 3)) * 1e-3 + [0.1, -0.2, -9.8],
+              rng.standard_normal((m, 3)) * 0.5 + [0.0, 0.0, -9.8]]
+    n = int(10 * rate)  # and a last short rest
+    w.append(rng.standard_normal((n, 3)) * 2e-5 + [4e-5, 3e-5, -5e-5])
+    f.append(rng.standard_normal((n, 3)) * 1e-3 + [0.1, -0.2, -9.8])
+    return np.concatenate(w), np.concatenate(f)
+
+
+SNAPSHOT = 250  # samples between the reference snapshots of the long stream
+
+
+@pytest.fixture(scope="module")
+def long_stream():
+    w, f = rests_and_motions(50.0, 7)
+    det = detector(50.0)
+    trs, states = [], {}
+    for i in range(0, len(w), SNAPSHOT):  # the per-sample path, block by block: the reference
+        trs += run_steps(det, w[i:i + SNAPSHOT], f[i:i + SNAPSHOT])
+        states[min(i + SNAPSHOT, len(w))] = detector_state(det)
+    return w, f, trs, states
+
+
+@settings(max_examples=8, deadline=None)
+@given(cuts=st.lists(st.integers(1, 80), max_size=12))
+def test_array_path_matches_the_per_sample_path_over_long_rests(long_stream, cuts):
+    w, f, truth, states = long_stream
+    assert [tr.kind for tr in truth] == ["rest", "motion"] * 3 + ["rest"]
+    det = detector(50.0)
+    edges = [0, *sorted({c * SNAPSHOT for c in cuts if c * SNAPSHOT < len(w)}), len(w)]
+    trs = []
+    for a, b in itertools.pairwise(edges):
+        trs += det.process(w[a:b], f[a:b])
+        assert detector_state(det) == states[b], b  # the whole state, wherever the batch ends
+    assert trs == truth
+
+
+def grazing(det, w, f, push):
+    """The smallest push (m/s^2) that the per-sample path calls motion, to 1e-7 relative."""
+    def moves(x):
+        ref = copy.deepcopy(det)
+        return any(tr.kind == "motion" for tr in run_steps(ref, w, f + x * push))
+    lo, hi = 0.0, 1.0
+    assert not moves(lo) and moves(hi)
+    while hi - lo > 1e-7 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if moves(mid) else (mid, hi)
+    return lo, hi
+
+
+@pytest.mark.parametrize("at, pattern, by_block_test", [
+    (3300, [1.0], True),  # one sample: its share of the block mean is what trips first
+    (3406, [1.0, -1.0], False),  # a doublet leaves the block means alone: the per-sample test
+    (4150, [1.0] * 12, True),  # sustained offsets
+    (5562, [1.0] * 40, True),
+])
+def test_decisions_at_the_threshold_agree_bit_for_bit(long_stream, at, pattern, by_block_test):
+    """A push just below and just above the size that trips a test, 60+ s into a rest (the
+    reference ring full, refined every block): whether it is motion depends on the last bits of
+    the statistic and of the reference in force, and both paths must still agree."""
+    w, f, _, _ = long_stream
+    w, f = w[:at + 200], f[:at + 200]
+    det = detector(50.0)
+    run_steps(det, w[:at], f[:at])
+    assert det.state == "rest" and len(det._ring) == det.cfg.reference_blocks
+    push = np.zeros((200, 3))
+    push[:len(pattern), 0] = pattern
+    lo, hi = grazing(det, w[at:], f[at:], push)
+    for x, motion in ((lo, False), (hi, True)):
+        fx = f.copy()
+        fx[at:] += x * push
+        trs = detector(50.0).process(w, fx)
+        assert ("motion" in [tr.kind for tr in trs[1:]]) == motion
+        assert trs == run_steps(detector(50.0), w, fx)
+    # which test decided: the block test reports the last sample of a block
+    index = trs[1].index - det._first_valid + 1
+    assert (index % det.cfg.block_len == 0) == by_block_test
+
+
+def test_array_path_beyond_the_exact_range_falls_back_to_block_by_block():
+    """1 kHz, 0.3 s window (M = 150), 200 m/s^2 of specific force: the trapezoid sums pass
+    2^52, where the array path's moments are no longer exact; results stay identical."""
+    rate, n = 1000.0, 12_000
+    rng = np.random.default_rng(3)
+    w = rng.standard_normal((n, 3)) * 2e-5
+    f = rng.standard_normal((n, 3)) * 1e-3 + [0.0, 0.0, -200.0]
+    f[9000:9100, 0] += 3.0  # a push
+    det = detector(rate, window_s=0.3)
+    y = LowPass(det.cfg.half_window).run(quantize(w, f)[0])
+    b = det.cfg.block_len
+    assert block_moments_many(y[:, 1000:1000 + 4 * b].reshape(6, 4, b)) is None
+    trs = det.process(w, f)
+    ref = detector(rate, window_s=0.3)
+    assert trs == run_steps(ref, w, f)
+    assert [tr.kind for tr in trs] == ["rest", "motion", "rest"]
+    assert detector_state(det) == detector_state(ref)
