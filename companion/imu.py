@@ -24,6 +24,7 @@ MILLI_G_M_S2 = STANDARD_GRAVITY_M_S2 * 1e-3
 REBOOT_STEP_US = 2_000_000
 # Samples held back waiting for INS_GYR_CAL / INS_GYROFFS_* before going on without them.
 PARAM_WAIT_S = 30.0
+NO_CALIBRATION = "INS_GYR_CAL=0: no boot gyro calibration"
 # HIGHRES_IMU fields_updated bits 0-5: xacc yacc zacc xgyro ygyro zgyro (common.xml).
 HIGHRES_IMU_BITS = 0x3F
 
@@ -80,6 +81,7 @@ class _Stream:
         self.held_span_s = 0.0
         self.released = False
         self.note = ""
+        self.earth_rate_removed = False  # boot calibration known to have removed it, not undone
         self.offsets_rad_s: np.ndarray | None = None
         # per clock epoch, sparse (t_s, log_usec) pairs, one a second (epochs reuse IMU times)
         self.log_map: dict[int, list[tuple[float, int]]] = {}
@@ -111,7 +113,7 @@ class ImuIngest:
         if cal is None:
             return False, None, ""
         if cal == 0:
-            return True, None, "INS_GYR_CAL=0: no boot gyro calibration"
+            return True, None, NO_CALIBRATION
         names = offset_param_names(_imu_index(key.message, key.imu_id))
         vals = [self.params.get((key.sysid, n)) for n in names]
         if any(v is None for v in vals):
@@ -148,7 +150,7 @@ class ImuIngest:
                 a = a[mine]
             ids = a["id"] if "id" in a.dtype.names else np.zeros(a.shape[0], np.uint8)
             group = a["_compid"].astype(np.int64) * 256 + ids  # one stream per component and IMU id
-            present = np.unique(group).tolist()
+            present = _distinct(group)
             for g in present:
                 sel = a if len(present) == 1 else a[group == g]
                 key = self._key(message, self.system_id, g // 256, g % 256)
@@ -251,6 +253,8 @@ class ImuIngest:
             )
         stream.offsets_rad_s = offsets
         stream.note = note
+        cal = self.params.get((stream.key.sysid, "INS_GYR_CAL"))
+        stream.earth_rate_removed = cal == 1 and offsets is None
         stream.released = True
         held, stream.held = stream.held, []
         out = []
@@ -263,14 +267,14 @@ class ImuIngest:
             w = w + stream.offsets_rad_s  # ArduPilot subtracted them: add back (MAVLINK.md)
         stream.samples += t_s.shape[0]
         lsb_w, lsb_f = (0.0, 0.0) if stream.key.message == "HIGHRES_IMU" else (1e-3, MILLI_G_M_S2)
-        calibrated_away = "cannot be undone" in stream.note or "not added back" in stream.note
         out = []
-        for epoch in np.unique(epochs).tolist():
-            m = epochs == epoch
+        present = _distinct(epochs)
+        for epoch in present:
+            m = slice(None) if len(present) == 1 else epochs == epoch
             out.append((stream.key, epoch, ImuBatch(
                 t_s=t_s[m], omega_b_rad_s=w[m], f_b_m_s2=f[m], message=stream.key.message,
                 gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
-                calibration_note=stream.note if calibrated_away else "",
+                calibration_note=stream.note if stream.earth_rate_removed else "",
             )))
         return out
 
@@ -284,6 +288,12 @@ class ImuIngest:
         if i > 0 and abs(ts[i - 1] - t_s) < abs(ts[i] - t_s):
             i -= 1
         return int(marks[i][1] + (t_s - marks[i][0]) * 1e6)
+
+
+def _distinct(values: np.ndarray) -> list[int]:
+    """Sorted distinct values; a sort only when there is more than one (the usual case has one)."""
+    lo, hi = int(values.min()), int(values.max())
+    return [lo] if lo == hi else np.unique(values).tolist()
 
 
 def best_stream(keys: Iterable[StreamKey], message: str = "auto") -> StreamKey | None:
