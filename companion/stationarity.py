@@ -506,7 +506,6 @@ class StationarityDetector:
     def __init__(self, cfg: DetectorConfig):
         self.cfg = cfg
         m = cfg.half_window
-        self._m = m
         self._lowpass = LowPass(m)
         self._w = trapezoid_weights(m)
         self._w2 = float(np.sum(self._w**2))  # Var(T) / Var(x) for white x (q units)
@@ -903,22 +902,7 @@ class StationarityDetector:
             f0, f1, f2 = (min(max(x, -ca), ca) for x in (f0, f1, f2))
         v0, v1, v2 = int(w0 * _GYRO_SCALE), int(w1 * _GYRO_SCALE), int(w2 * _GYRO_SCALE)
         v3, v4, v5 = int(f0 * _ACCEL_SCALE), int(f1 * _ACCEL_SCALE), int(f2 * _ACCEL_SCALE)
-        lp = self._lowpass  # LowPass.step, inline
-        h, p, m, st = lp._hist, lp._pos, self._m, lp._st
-        old = h[p]
-        pm = p + m
-        mid = h[pm - 2 * m if pm >= 2 * m else pm]
-        h[p] = (v0, v1, v2, v3, v4, v5)
-        lp._pos = p + 1 if p + 1 < 2 * m else 0
-        s0 = st[0] + v0 - 2 * mid[0] + old[0]
-        s1 = st[1] + v1 - 2 * mid[1] + old[1]
-        s2 = st[2] + v2 - 2 * mid[2] + old[2]
-        s3 = st[3] + v3 - 2 * mid[3] + old[3]
-        s4 = st[4] + v4 - 2 * mid[4] + old[4]
-        s5 = st[5] + v5 - 2 * mid[5] + old[5]
-        y0, y1, y2 = st[6] + s0, st[7] + s1, st[8] + s2
-        y3, y4, y5 = st[9] + s3, st[10] + s4, st[11] + s5
-        lp._st = [s0, s1, s2, s3, s4, s5, y0, y1, y2, y3, y4, y5]
+        y0, y1, y2, y3, y4, y5 = self._lowpass.step(v0, v1, v2, v3, v4, v5)
         idx = self.n
         self.n = idx + 1
         if forced:
