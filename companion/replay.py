@@ -10,7 +10,6 @@ import dataclasses
 import math
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -130,8 +129,7 @@ class _Progress:
             self.stream.write("\n")
 
 
-def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
-               on_fix: Callable[[Fix], None] | None = None) -> ReplayResult:
+def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None) -> ReplayResult:
     """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all."""
     # Replay reports each segment's final fix: refined fixes while at rest are for the live service.
     settings = dataclasses.replace(pipeline_settings(cfg), update_interval_s=math.inf)
@@ -170,12 +168,8 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
 
     chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
     epochs_fixes = finals.get(chosen, []) if chosen else []
-    fixes = [fix for _, fix in epochs_fixes]
-    for fix in fixes:
-        if on_fix:
-            on_fix(fix)
     summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss)
-    return ReplayResult(fixes, summary)
+    return ReplayResult([fix for _, fix in epochs_fixes], summary)
 
 
 def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss) -> dict[str, Any]:
