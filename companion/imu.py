@@ -80,6 +80,8 @@ class _Stream:
         self.held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self.held_span_s = 0.0
         self.released = False
+        self.cal_epoch = 0  # the clock epoch (boot) the calibration decision is for
+        self.cal_since_pos = -1  # offsets must have arrived after this byte position
         self.note = ""
         self.earth_rate_removed = False  # boot calibration known to have removed it, not undone
         self.offsets_rad_s: np.ndarray | None = None
@@ -97,25 +99,32 @@ class ImuIngest:
         self.system_id = system_id
         self.add_back_offsets = add_back_offsets
         self.streams: dict[StreamKey, _Stream] = {}
-        self.params: dict[tuple[int, str], float] = {}
+        # (sysid, name) -> (value, byte position it arrived at): offsets read before a reboot
+        # no longer apply after it, since ArduPilot calibrates again at every boot.
+        self.params: dict[tuple[int, str], tuple[float, int]] = {}
 
     # -- parameters ---------------------------------------------------------------------------
     def _take_params(self, pv: np.ndarray) -> None:
-        rows = zip(pv["_sysid"].tolist(), pv["param_id"].tolist(), pv["param_value"].tolist(), strict=True)
-        for sysid, pid, value in rows:
+        cols = (pv[c].tolist() for c in ("_sysid", "param_id", "param_value", "_pos"))
+        for sysid, pid, value, pos in zip(*cols, strict=True):
             name = pid.split(b"\0", 1)[0].decode("ascii", "replace")
             if name.startswith("INS_GYR"):
-                self.params[(sysid, name)] = float(value)
+                self.params[(sysid, name)] = (float(value), int(pos))
 
-    def gyro_calibration(self, key: StreamKey) -> tuple[bool, np.ndarray | None, str]:
-        """(decided, offsets to add back or None, note) from the parameters seen so far."""
-        cal = self.params.get((key.sysid, "INS_GYR_CAL"))
+    def _param(self, sysid: int, name: str, since_pos: int = -1) -> float | None:
+        got = self.params.get((sysid, name))
+        return got[0] if got is not None and got[1] > since_pos else None
+
+    def gyro_calibration(self, key: StreamKey, since_pos: int = -1) -> tuple[bool, np.ndarray | None, str]:
+        """(decided, offsets to add back or None, note) from the parameters seen so far; offsets
+        count only if they arrived after byte position since_pos (the boot they belong to)."""
+        cal = self._param(key.sysid, "INS_GYR_CAL")
         if cal is None:
             return False, None, ""
         if cal == 0:
             return True, None, NO_CALIBRATION
         names = offset_param_names(_imu_index(key.message, key.imu_id))
-        vals = [self.params.get((key.sysid, n)) for n in names]
+        vals = [self._param(key.sysid, n, since_pos) for n in names]
         if any(v is None for v in vals):
             return False, None, ""
         offs = np.array(vals, dtype=float)
@@ -158,7 +167,7 @@ class ImuIngest:
                 out.extend(self._ingest(stream, sel))
         # Streams still waiting for parameters are released once the parameters arrive.
         for stream in self.streams.values():
-            if not stream.released and self.gyro_calibration(stream.key)[0]:
+            if not stream.released and self.gyro_calibration(stream.key, stream.cal_since_pos)[0]:
                 out.extend(self._release(stream))
         return out
 
@@ -217,6 +226,12 @@ class ImuIngest:
         out = []
         for epoch, idx, t_s in self._clock(stream, a):
             rows = a if idx.shape[0] == a.shape[0] else a[idx]
+            if epoch != stream.cal_epoch:  # a reboot: this boot's offsets are still to be read
+                if not stream.released:
+                    out.extend(self._release(stream))
+                stream.cal_epoch, stream.cal_since_pos = epoch, int(rows["_pos"][0])
+                stream.released = False
+                stream.offsets_rad_s = None
             w = np.stack([rows["xgyro"], rows["ygyro"], rows["zgyro"]], axis=1).astype(np.float64)
             f = np.stack([rows["xacc"], rows["yacc"], rows["zacc"]], axis=1).astype(np.float64)
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
@@ -242,9 +257,9 @@ class ImuIngest:
             log_map.append((float(t_s[i]), int(log_usec[i])))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
-        decided, offsets, note = self.gyro_calibration(stream.key)
+        decided, offsets, note = self.gyro_calibration(stream.key, stream.cal_since_pos)
+        cal = self._param(stream.key.sysid, "INS_GYR_CAL")
         if not decided:
-            cal = self.params.get((stream.key.sysid, "INS_GYR_CAL"))
             note = (
                 "INS_GYR_CAL=1 but INS_GYROFFS_* are not in the log: the boot calibration removed the "
                 "Earth rate and cannot be undone (set INS_GYR_CAL=0)"
@@ -253,7 +268,6 @@ class ImuIngest:
             )
         stream.offsets_rad_s = offsets
         stream.note = note
-        cal = self.params.get((stream.key.sysid, "INS_GYR_CAL"))
         stream.earth_rate_removed = cal == 1 and offsets is None
         stream.released = True
         held, stream.held = stream.held, []

@@ -7,8 +7,9 @@ from companion.imu import ImuIngest, best_stream, offset_param_names
 from companion.wire.reader import decoded_dtype
 
 
-def rows(name, n, *, t0=0, dt=10, sysid=1, compid=1, **fields):
+def rows(name, n, *, t0=0, dt=10, sysid=1, compid=1, pos0=0, **fields):
     a = np.zeros(n, dtype=decoded_dtype(name))
+    a["_pos"] = pos0 + 100 * np.arange(n)  # byte positions in the log
     clock = "time_boot_ms" if "time_boot_ms" in a.dtype.names else "time_usec"
     a[clock] = t0 + dt * np.arange(n)
     a["_sysid"], a["_compid"] = sysid, compid
@@ -18,9 +19,10 @@ def rows(name, n, *, t0=0, dt=10, sysid=1, compid=1, **fields):
     return a
 
 
-def params(sysid=1, **values):
+def params(sysid=1, pos=0, **values):
     a = np.zeros(len(values), dtype=decoded_dtype("PARAM_VALUE"))
     a["_sysid"] = sysid
+    a["_pos"] = pos
     a["param_id"] = [k.encode() for k in values]
     a["param_value"] = list(values.values())
     return a
@@ -104,3 +106,27 @@ def test_unknown_offsets_are_reported_after_the_wait():
     out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 4000, dt=10_000)})  # 40 s > the 30 s wait
     assert out and "cannot be undone" in out[0][2].calibration_note
     assert offset_param_names(1) == ("INS_GYR2OFFS_X", "INS_GYR2OFFS_Y", "INS_GYR2OFFS_Z")
+
+
+def test_after_a_reboot_only_that_boots_offsets_are_added_back():
+    names = offset_param_names(0)
+    first = {names[0]: 5e-5, names[1]: -2e-5, names[2]: 1e-5}
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(pos=0, INS_GYR_CAL=1.0, **first)})
+    out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 100, t0=60_000_000, dt=10_000, pos0=1_000)})
+    np.testing.assert_allclose(out[0][2].omega_b_rad_s[0], [5e-5, -2e-5, 1e-5], rtol=1e-6)
+    # The autopilot reboots (its clock restarts) and calibrates again: the old offsets are stale.
+    out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 1000, t0=1_000_000, dt=10_000, pos0=50_000)})
+    assert out == []  # held: this boot's offsets are not known yet
+    second = {names[0]: -3e-5, names[1]: 4e-5, names[2]: 2e-5}
+    out = ing.feed({"PARAM_VALUE": params(pos=200_000, **second)})
+    ((_, epoch, batch),) = out
+    assert epoch == 1
+    np.testing.assert_allclose(batch.omega_b_rad_s[0], [-3e-5, 4e-5, 2e-5], rtol=1e-6)
+    # Without new offsets the new boot's Earth rate is reported as removed, never the old ones.
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(pos=0, INS_GYR_CAL=1.0, **first)})
+    ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 100, t0=60_000_000, dt=10_000, pos0=1_000)})
+    out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 4000, t0=1_000_000, dt=10_000, pos0=50_000)})
+    assert out and all(b.omega_b_rad_s[0, 0] == 0.0 for _, _, b in out)
+    assert "cannot be undone" in out[0][2].calibration_note
