@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 from geographiclib.geodesic import Geodesic
+from helpers_sim import rest_scenario
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -21,25 +22,13 @@ from companion.pipeline import (
 )
 from sitl_replay.grades import gm_sigma_from_bias_instability, grade
 from sitl_replay.imu import Vibration, simulate
-from sitl_replay.scenario import Scenario
 
 ENGINE = Vibration(37.3, (2.0, 1.5, 2.0), (0.05, 0.03, 0.02))  # engine running all the time
 NAV = dict(gyro_bias_deg_h=0.0034, accel_bias_mg=0.026)  # navigation grade, drift included
 
 
 def sim_of(rate=200.0, seed=1, g="navigation", vibration=ENGINE, **kw):
-    base = dict(
-        lat_deg=45.0,
-        lon_deg=30.0,
-        alt_m=150.0,
-        heading_deg=37.0,
-        roll_deg=1.5,
-        pitch_deg=-2.0,
-        stationary_s=60.0,
-        boot_s=2.0,
-    )
-    base.update(kw)
-    return simulate(Scenario(**base), grade(g), rate, seed, vibration=vibration)
+    return simulate(rest_scenario(**kw), grade(g), rate, seed, vibration=vibration)
 
 
 def run(settings_, t, w, f, cuts=(), message="HIGHRES_IMU", lsb=(0.0, 0.0)):

@@ -7,6 +7,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
+from helpers_sim import rest_scenario
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -26,7 +27,6 @@ from companion.stationarity import (
 )
 from sitl_replay.grades import grade
 from sitl_replay.imu import Vibration, simulate
-from sitl_replay.scenario import Scenario
 
 
 def detector(rate_hz: float, **kw) -> StationarityDetector:
@@ -202,27 +202,13 @@ def test_configuration_in_samples():
 # ----------------------------------------------------------------------------- decisions
 
 
-def scenario(**kw) -> Scenario:
-    base = dict(
-        lat_deg=45.0,
-        lon_deg=30.0,
-        alt_m=150.0,
-        heading_deg=37.0,
-        roll_deg=1.5,
-        pitch_deg=-2.0,
-        stationary_s=60.0,
-        boot_s=2.0,
-    )
-    base.update(kw)
-    return Scenario(**base)
-
 
 ENGINE = Vibration(37.3, (2.0, 1.5, 2.0), (0.05, 0.03, 0.02))  # strong: 2 m/s^2, 0.05 rad/s
 
 
 @pytest.fixture(scope="module")
 def taxi_rest_drive_off():
-    scn = scenario(
+    scn = rest_scenario(
         stationary_s=60.0, taxi_s=12.0, taxi_speed_m_s=2.0, drive_off_s=2.0, drive_off_speed_m_s=3.0
     )
     return simulate(scn, grade("navigation"), 200.0, 5, vibration=ENGINE)
@@ -271,7 +257,7 @@ def test_per_sample_path_decides_exactly_like_the_array_path(taxi_rest_drive_off
 @pytest.mark.parametrize("name", ["consumer", "industrial", "tactical", "navigation"])
 def test_no_false_motion_over_a_long_rest(name):
     """15 min at rest with the engine running, every grade's own noise, drift and bias."""
-    scn = scenario(stationary_s=900.0)
+    scn = rest_scenario(stationary_s=900.0)
     sim = simulate(
         scn,
         grade(name),
@@ -321,7 +307,7 @@ def test_saturated_int16_sample_is_motion_on_that_sample():
 
 def test_truncated_int16_stream_at_rest_is_not_motion():
     """SCALED_IMU: the gyro reads whole mrad/s (mostly 0): the LSB floor keeps the test sane."""
-    sim = simulate(scenario(stationary_s=300.0), grade("navigation"), 50.0, 3)
+    sim = simulate(rest_scenario(stationary_s=300.0), grade("navigation"), 50.0, 3)
     w = np.trunc(sim.omega_b_rad_s / 1e-3) * 1e-3
     f = np.trunc(sim.f_b_m_s2 / 9.80665e-3) * 9.80665e-3
     det = detector(sim.rate_hz, gyro_lsb_rad_s=1e-3, accel_lsb_m_s2=9.80665e-3)

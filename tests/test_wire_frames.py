@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers_sim import import_mavutil
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as dialect
@@ -260,23 +260,9 @@ def test_encoded_frames_decode_in_pymavlink(name, version, data):
             assert type(msg)(*args).pack(packer, force_mavlink1=version == 1) == raw
 
 
-def _mavutil():
-    """pymavlink.mavutil, imported without leaving its os.environ writes behind."""
-    saved = {k: os.environ.get(k) for k in ("MAVLINK20", "MAVLINK_DIALECT")}
-    try:
-        from pymavlink import mavutil
-
-        return mavutil
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
 
 def test_tlog_merge_order_stamps_and_sequence_in_pymavlink(tmp_path, monkeypatch):
-    mavutil = _mavutil()
+    mavutil = import_mavutil()
     monkeypatch.delenv("MAVLINK20", raising=False)  # mavutil sets it on the first v2 frame
     imu_t = np.array([0, 10, 20, 20, 30] * 60, dtype=np.int64).cumsum()
     streams = [

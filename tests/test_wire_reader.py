@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import io
 import itertools
-import os
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers_sim import import_mavutil
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as dialect
@@ -40,20 +40,6 @@ INT_RANGES = {
     "uint64_t": (0, 2**64 - 1),
 }
 
-
-def _mavutil():
-    """pymavlink.mavutil, imported without leaving its os.environ writes behind."""
-    saved = {k: os.environ.get(k) for k in ("MAVLINK20", "MAVLINK_DIALECT")}
-    try:
-        from pymavlink import mavutil
-
-        return mavutil
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _random_value(ftype: str, alen: int, rng: np.random.Generator):
@@ -174,7 +160,7 @@ def test_highres_imu_encoded_by_pymavlink_signed_and_unsigned():
 @pytest.fixture(scope="module")
 def pymavlink_real_log():
     """pymavlink's view of the real log: counts per type and its BAD_DATA frames (~7 s)."""
-    mavutil = _mavutil()
+    mavutil = import_mavutil()
     with pytest.MonkeyPatch.context() as mp:
         mp.delenv("MAVLINK20", raising=False)
         conn = mavutil.mavlink_connection(str(REAL_LOG), dialect="ardupilotmega")
