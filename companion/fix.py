@@ -48,11 +48,13 @@ class Fix:
     @property
     def sigma_horizontal_m(self) -> float:
         """1-sigma horizontal error (semi-major axis of the 1-sigma ellipse), inf without longitude."""
-        if self.ellipse_major_m is not None and math.isfinite(self.ellipse_major_m):
-            return self.ellipse_major_m
-        if self.sigma_east_m is None:
-            return math.inf
-        return max(self.sigma_north_m, self.sigma_east_m)
+        if self.ellipse_major_m is not None:
+            # an unknown (non-finite) ellipse is unknown, not an invitation to a smaller number
+            return self.ellipse_major_m if math.isfinite(self.ellipse_major_m) else math.inf
+        parts = (self.sigma_north_m, self.sigma_east_m)
+        if any(p is None or not math.isfinite(p) for p in parts):
+            return math.inf  # NaN would compare False against any limit in max()
+        return max(parts)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"type": "fix"}

@@ -485,3 +485,13 @@ def test_external_position_against_emulator_refused_then_accepted_when_dead_reck
     finally:
         link.close()
     assert inj.ext_state == "accepted", [(e.outcome, e.reason) for e in ev]
+
+
+def test_horizontal_sigma_is_never_smaller_than_what_is_known():
+    import math
+
+    assert make_fix(ellipse_major_m=math.inf).sigma_horizontal_m == math.inf
+    assert make_fix(sigma_north_m=math.nan).sigma_horizontal_m == math.inf  # e.g. restored from JSON
+    assert make_fix(sigma_east_m=None).sigma_horizontal_m == math.inf
+    assert make_fix().sigma_horizontal_m == 1230.25
+    assert make_fix(ellipse_major_m=1500.0).sigma_horizontal_m == 1500.0
