@@ -24,6 +24,7 @@ from companion.wire.reader import (
     StreamParser,
     TlogError,
     read_tlog,
+    read_tlog_ahead,
     scan_tlog,
 )
 
@@ -400,6 +401,36 @@ def test_stream_parser_keeps_frame_that_follows_a_cut_one():
     got = StreamParser().feed(stream, arrival_usec=0)
     assert got.raw_frames() == [b]
     assert got.decode("ATTITUDE")["roll"].tolist() == [0.25]
+
+
+def test_magic_0xff_is_no_frame():
+    # 0xFF is a scan candidate (one compare finds 0xFD..0xFF): it must never pass for MAVLink 1
+    frames = encode_frames(Stream("ATTITUDE", np.arange(3), {"roll": 0.5}), mavlink_version=1)
+    bad = b"\xff" + frames[1][1:]
+    batch = StreamParser().feed(frames[0] + bad + frames[2])
+    assert batch.raw_frames() == [frames[0], frames[2]]
+
+
+def test_read_tlog_ahead_equals_read_tlog_and_stops_when_closed(tmp_path):
+    import threading
+
+    data = _mixed_log()
+    path = tmp_path / "mixed.tlog"
+    path.write_bytes(data)
+    names = ["HIGHRES_IMU", "HEARTBEAT", "RAW_IMU"]
+    plain = list(read_tlog(path, chunk_bytes=1000, names=names))
+    ahead = list(read_tlog_ahead(path, chunk_bytes=1000, names=names, depth=2))
+    assert len(plain) == len(ahead) > 3
+    for a, b in zip(plain, ahead, strict=True):
+        assert a.raw_frames() == b.raw_frames() and a.counters == b.counters
+        assert all(a.decode(n).tobytes() == b.decode(n).tobytes() for n in names)
+    before = threading.active_count()
+    it = read_tlog_ahead(path, chunk_bytes=100, names=names, depth=1)
+    next(it)
+    it.close()  # the consumer leaves early: the reader thread ends, no chunk is left hanging
+    assert threading.active_count() == before
+    with pytest.raises(TlogError, match="cannot open tlog"):
+        list(read_tlog_ahead(tmp_path / "nope.tlog"))
 
 
 # --- bad files -----------------------------------------------------------------------------

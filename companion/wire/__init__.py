@@ -20,6 +20,7 @@ from companion.wire.reader import (
     TlogError,
     decoded_dtype,
     read_tlog,
+    read_tlog_ahead,
     scan_tlog,
 )
 
@@ -37,6 +38,7 @@ __all__ = [
     "frame_bytes",
     "layout",
     "read_tlog",
+    "read_tlog_ahead",
     "scan_tlog",
     "x25_crc",
 ]

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import io
 import os
+import queue
+import threading
 from collections.abc import Iterable, Iterator
+from contextlib import closing
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, cached_property
 from typing import BinaryIO
 
 import numpy as np
@@ -21,6 +24,7 @@ from companion.wire.frames import (
     HEADER_LEN_V1,
     HEADER_LEN_V2,
     IFLAG_SIGNED,
+    MAGIC_V1,
     MAGIC_V2,
     SIGNATURE_LEN,
     TABLES,
@@ -74,6 +78,8 @@ class Batch:
     pos: int64 byte offset of each frame's magic byte in the whole input; log_time_usec: int64
     tlog stamp (or the arrival time in stream mode); msg_id, sysid, compid, seq, frame_len
     (bytes incl. CRC and signature), signed (bool). decode(name) gives one message's fields.
+    The per-frame header columns are gathered when first asked for (decode gathers them for its
+    own frames only): a replay that decodes a few messages never builds them for all frames.
     """
 
     def __init__(
@@ -81,7 +87,8 @@ class Batch:
         buf: np.ndarray,
         start: np.ndarray,
         base: int,
-        log_time_usec: np.ndarray,
+        stamp_len: int,
+        arrival_usec: int,
         table_index: np.ndarray,
         payload_len: np.ndarray,
         header_len: np.ndarray,
@@ -92,22 +99,54 @@ class Batch:
     ) -> None:
         self._buf = buf
         self._start = start
+        self._base = base
+        self._stamp_len = stamp_len
+        self._arrival_usec = arrival_usec
         self._tidx = table_index
         self._plen = payload_len
         self._hlen = header_len
-        self.pos = start + base
-        self.log_time_usec = log_time_usec
-        self.msg_id = TABLES.msg_id[table_index]
         self.frame_len = frame_len
         self.signed = signed
-        v1 = header_len == HEADER_LEN_V1
-        # v1 header: magic len seq sys comp id; v2: magic len incompat compat seq sys comp id*3
-        self.seq = buf[start + np.where(v1, 2, 4)]
-        self.sysid = buf[start + np.where(v1, 3, 5)]
-        self.compid = buf[start + np.where(v1, 4, 6)]
         self.counters = counters
         self.names = names
         self._decoded: dict[str, np.ndarray] = {}
+
+    def _log_usec_of(self, start: np.ndarray) -> np.ndarray:
+        """Stamps of the frames at `start`: big-endian uint64 (the caller's assignment converts),
+        or the arrival time."""
+        if self._stamp_len and start.size:
+            return _unaligned(self._buf, ">u8")[start - TLOG_STAMP_LEN]
+        return np.full(start.shape[0], self._arrival_usec, dtype=np.int64)
+
+    def _header_byte(self, start: np.ndarray, header_len: np.ndarray, v1_at: int, v2_at: int) -> np.ndarray:
+        # v1 header: magic len seq sys comp id; v2: magic len incompat compat seq sys comp id*3
+        if start.size and header_len[0] == header_len[-1] and (header_len == header_len[0]).all():
+            return self._buf[start + (v1_at if header_len[0] == HEADER_LEN_V1 else v2_at)]
+        return self._buf[start + np.where(header_len == HEADER_LEN_V1, v1_at, v2_at)]
+
+    @cached_property
+    def pos(self) -> np.ndarray:
+        return self._start + self._base
+
+    @cached_property
+    def log_time_usec(self) -> np.ndarray:
+        return self._log_usec_of(self._start).astype(np.int64)
+
+    @cached_property
+    def msg_id(self) -> np.ndarray:
+        return TABLES.msg_id[self._tidx]
+
+    @cached_property
+    def seq(self) -> np.ndarray:
+        return self._header_byte(self._start, self._hlen, 2, 4)
+
+    @cached_property
+    def sysid(self) -> np.ndarray:
+        return self._header_byte(self._start, self._hlen, 3, 5)
+
+    @cached_property
+    def compid(self) -> np.ndarray:
+        return self._header_byte(self._start, self._hlen, 4, 6)
 
     def __len__(self) -> int:
         return int(self._start.shape[0])
@@ -140,11 +179,12 @@ class Batch:
         else:
             rows = np.zeros((0, out_dtype.itemsize), dtype=np.uint8)
         out = rows.view(out_dtype).reshape(-1)
-        out["_pos"] = self.pos[sel]
-        out["_log_usec"] = self.log_time_usec[sel]
-        out["_sysid"] = self.sysid[sel]
-        out["_compid"] = self.compid[sel]
-        out["_seq"] = self.seq[sel]
+        st, hl = self._start[sel], self._hlen[sel]
+        out["_pos"] = st + self._base
+        out["_log_usec"] = self._log_usec_of(st)
+        out["_sysid"] = self._header_byte(st, hl, 3, 5)
+        out["_compid"] = self._header_byte(st, hl, 4, 6)
+        out["_seq"] = self._header_byte(st, hl, 2, 4)
         self._decoded[lay.name] = out
         return out
 
@@ -259,9 +299,9 @@ def _scan(
     cut by the end are rejected instead of deferred; stamp: bytes of stamp before each frame.
     """
     lo = max(start_min, min_start, 0)
-    # One compare finds 0xFD and 0xFE (and 0xFF, dropped below with the other bad headers).
-    # 0xFD + 3 and 0xFE + 3 wrap to 0 and 1 in uint8: one compare finds both magics.
-    cand = np.flatnonzero((buf[lo:n] + np.uint8(3)) < 2)
+    # One compare finds 0xFD and 0xFE, and 0xFF (dropped below with the other bad headers):
+    # a single pass over the bytes, half the cost of an exact test for the two magics.
+    cand = np.flatnonzero(buf[lo:n] >= MAGIC_V2)
     cand += lo
     # Header bytes 0..7 as one little-endian uint64 and bytes 8..9 as one uint16 per candidate
     # (unaligned overlapping views: one gather each instead of a (k, 10) fancy index).
@@ -277,7 +317,8 @@ def _scan(
     # full_len (pymavlink's force_mavlink1 packs the extensions too).
     incompat = (w >> 16) & 0xFF
     v2_ok = (plen >= 1) & ((incompat & ~np.uint64(IFLAG_SIGNED)) == 0) & ((h89 >> 8) == 0)
-    plausible = (plen <= _FULL_X[tidx]) & np.where(v2, v2_ok, plen >= _BASE_X[tidx])
+    v1_ok = ((w & 0xFF) == MAGIC_V1) & (plen >= _BASE_X[tidx])
+    plausible = (plen <= _FULL_X[tidx]) & np.where(v2, v2_ok, v1_ok)
     # Candidates whose header is not all in the buffer yet: only the last few bytes.
     tail = int(np.searchsorted(cand, n - HEADER_LEN_V2 + 1))
     hlen_all_tail = np.where(v2[tail:], HEADER_LEN_V2, HEADER_LEN_V1)
@@ -392,10 +433,6 @@ class _Parser:
             skipped = 0
         if final:
             skipped += max(self._total - self._last_end, 0)
-        if self._stamp and res.start.size:
-            log_usec = _unaligned(buf, ">u8")[res.start - TLOG_STAMP_LEN].astype(np.int64)
-        else:
-            log_usec = np.full(res.start.shape[0], arrival_usec or 0, dtype=np.int64)
         counts = np.bincount(res.table_index, minlength=len(TABLES.names))
         frames = {TABLES.names[i]: int(counts[i]) for i in np.flatnonzero(counts).tolist()}
         counters = Counters(
@@ -409,7 +446,8 @@ class _Parser:
             buf,
             res.start,
             base,
-            log_usec,
+            self._stamp,
+            arrival_usec or 0,
             res.table_index,
             res.payload_len,
             res.header_len,
@@ -501,6 +539,59 @@ def read_tlog(
     finally:
         if owned:
             f.close()
+
+
+def read_tlog_ahead(
+    source: str | os.PathLike | BinaryIO,
+    *,
+    chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+    names: Iterable[str] | None = None,
+    depth: int = 2,
+) -> Iterator[Batch]:
+    """read_tlog with the next chunks parsed and decoded (Batch.arrays) in a background thread.
+
+    numpy releases the GIL in its array loops, so the parse of chunk k + 1 runs on another core
+    while the caller works on chunk k. At most ``depth`` decoded chunks wait (memory stays
+    bounded); errors (TlogError) reach the caller at the chunk where they happened; closing the
+    iterator early stops the thread.
+    """
+    ready: queue.Queue = queue.Queue(maxsize=max(1, int(depth)))
+    stop = threading.Event()
+
+    def hand_over(item: tuple) -> bool:
+        while not stop.is_set():  # bounded: the consumer takes items or sets stop
+            try:
+                ready.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            with closing(read_tlog(source, chunk_bytes=chunk_bytes, names=names)) as batches:
+                for batch in batches:
+                    batch.arrays()
+                    if not hand_over(("batch", batch)):
+                        return
+            hand_over(("end", None))
+        except BaseException as exc:  # re-raised in the consumer
+            hand_over(("error", exc))
+
+    worker = threading.Thread(target=produce, name="tlog-reader", daemon=True)
+    worker.start()
+    try:
+        while True:
+            kind, value = ready.get()
+            if kind == "batch":
+                yield value
+            elif kind == "error":
+                raise value
+            else:
+                return
+    finally:
+        stop.set()
+        worker.join()
 
 
 def scan_tlog(
