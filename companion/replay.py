@@ -20,7 +20,7 @@ from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
 from companion.pipeline import FixUpdate, Pipeline
-from companion.wire.reader import Counters, read_tlog
+from companion.wire.reader import Counters, read_tlog_ahead
 
 GNSS_NAMES = frozenset({"GPS_RAW_INT", "GLOBAL_POSITION_INT"})
 WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE"}
@@ -155,7 +155,7 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
                 current = active[key] = (epoch, Pipeline(settings))
             take(key, epoch, current[1].feed(batch))
 
-    for batch in read_tlog(path, names=WANTED):
+    for batch in read_tlog_ahead(path, names=WANTED):
         counters.add(batch.counters)
         arrays = batch.arrays()
         gnss.take(arrays)
