@@ -232,8 +232,8 @@ class ImuIngest:
                 stream.cal_epoch, stream.cal_since_pos = epoch, int(rows["_pos"][0])
                 stream.released = False
                 stream.offsets_rad_s = None
-            w = np.stack([rows["xgyro"], rows["ygyro"], rows["zgyro"]], axis=1).astype(np.float64)
-            f = np.stack([rows["xacc"], rows["yacc"], rows["zacc"]], axis=1).astype(np.float64)
+            w = _columns(rows, ("xgyro", "ygyro", "zgyro"))
+            f = _columns(rows, ("xacc", "yacc", "zacc"))
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
                 w *= 1e-3
                 f *= MILLI_G_M_S2
@@ -285,7 +285,7 @@ class ImuIngest:
         present = _distinct(epochs)
         for epoch in present:
             m = slice(None) if len(present) == 1 else epochs == epoch
-            out.append((stream.key, epoch, ImuBatch(
+            out.append((stream.key, epoch, ImuBatch.adopt(  # w, f and t_s are ours alone
                 t_s=t_s[m], omega_b_rad_s=w[m], f_b_m_s2=f[m], message=stream.key.message,
                 gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
                 calibration_note=stream.note if stream.earth_rate_removed else "",
@@ -302,6 +302,14 @@ class ImuIngest:
         if i > 0 and abs(ts[i - 1] - t_s) < abs(ts[i] - t_s):
             i -= 1
         return int(marks[i][1] + (t_s - marks[i][0]) * 1e6)
+
+
+def _columns(rows: np.ndarray, names: tuple[str, str, str]) -> np.ndarray:
+    """Three fields of a structured array as one fresh (n, 3) float64 array (one pass each)."""
+    out = np.empty((rows.shape[0], 3))
+    for j, name in enumerate(names):
+        out[:, j] = rows[name]
+    return out
 
 
 def _distinct(values: np.ndarray) -> list[int]:

@@ -48,7 +48,8 @@ class ImuBatch:
     calibration_note: set by the ingestion when the Earth rate may have been calibrated away
     (ArduPilot boot gyro calibration with unknown offsets), in words; "" otherwise. It becomes
     one of the reasons a fix is not valid.
-    The arrays are copied and made read-only. Any N >= 0 is fine.
+    The arrays are copied and made read-only. Any N >= 0 is fine. ``ImuBatch.adopt`` takes
+    float64 arrays the caller hands over without a copy (the ingestion's fresh arrays).
     """
 
     t_s: np.ndarray
@@ -58,12 +59,21 @@ class ImuBatch:
     gyro_lsb_rad_s: float = 0.0
     accel_lsb_m_s2: float = 0.0
     calibration_note: str = ""
+    _adopted: bool = field(default=False, repr=False, compare=False, kw_only=True)
+
+    @classmethod
+    def adopt(cls, t_s: np.ndarray, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray,
+              **kwargs) -> ImuBatch:
+        """An ImuBatch that takes over the given arrays: float64 ones are not copied, so the
+        caller must not write to them afterwards (they are made read-only)."""
+        return cls(t_s, omega_b_rad_s, f_b_m_s2, _adopted=True, **kwargs)
 
     def __post_init__(self) -> None:
         # lean: the ingestion builds one of these per IMU message in the live service
-        t = np.array(self.t_s, dtype=np.float64)  # np.array copies
-        w = np.array(self.omega_b_rad_s, dtype=np.float64)
-        f = np.array(self.f_b_m_s2, dtype=np.float64)
+        copy = None if self._adopted else True  # None: only when the dtype needs a conversion
+        t = np.array(self.t_s, dtype=np.float64, copy=copy)
+        w = np.array(self.omega_b_rad_s, dtype=np.float64, copy=copy)
+        f = np.array(self.f_b_m_s2, dtype=np.float64, copy=copy)
         if t.ndim != 1:
             t = t.reshape(-1)
         n = t.shape[0]
@@ -496,8 +506,14 @@ class Pipeline:
     # ------------------------------------------------------------------ sample hygiene
 
     def _many(self, t, w, f, events) -> None:
-        ok = np.isfinite(t) & np.isfinite(w).all(axis=1) & np.isfinite(f).all(axis=1)
-        if not ok.all():
+        # a finite sum has no NaN or inf in it (both propagate): one pass in the usual case
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = t + w[:, 0] + w[:, 1] + w[:, 2] + f[:, 0] + f[:, 1] + f[:, 2]
+        if np.isfinite(total).all():
+            ok = None
+        else:  # (a sum of huge finite values may overflow: test each value)
+            ok = np.isfinite(t) & np.isfinite(w).all(axis=1) & np.isfinite(f).all(axis=1)
+        if ok is not None and not ok.all():
             self._counters.samples_nonfinite += int(t.shape[0] - np.count_nonzero(ok))
             t, w, f = t[ok], w[ok], f[ok]
         if t.shape[0] > 1 or (t.shape[0] == 1 and self._t_last is not None):

@@ -81,6 +81,19 @@ def test_imu_batch_checks_and_freezes_its_input():
         Pipeline().feed((t, t, t))
 
 
+def test_imu_batch_adopt_takes_float64_arrays_without_a_copy():
+    t, w, f = np.arange(4.0), np.ones((4, 3)), np.zeros((4, 3))
+    b = ImuBatch.adopt(t, w, f, message="HIGHRES_IMU")
+    assert all(np.shares_memory(x, y) for x, y in ((b.t_s, t), (b.omega_b_rad_s, w), (b.f_b_m_s2, f)))
+    assert not (b.t_s.flags.writeable or b.omega_b_rad_s.flags.writeable)
+    w32 = np.ones((4, 3), dtype=np.float32)  # another dtype: converted, so a copy of its own
+    b32 = ImuBatch.adopt(np.arange(4.0), w32, np.zeros((4, 3)))
+    assert not np.shares_memory(b32.omega_b_rad_s, w32) and b32.omega_b_rad_s.dtype == np.float64
+    assert not np.shares_memory(ImuBatch(t, w, f).t_s, t)  # the plain constructor still copies
+    with pytest.raises(ValueError, match=r"omega_b_rad_s \(N, 3\)"):
+        ImuBatch.adopt(t, np.zeros((4, 2)), f)
+
+
 @pytest.mark.parametrize(
     "field, value",
     [
@@ -233,6 +246,16 @@ def test_nan_samples_are_dropped_and_a_nan_span_ends_the_rest():
     first = of(events, SegmentEnded)[0]
     assert first.rest_end_t_s == t[2999]
     assert [e.final for e in of(events, FixUpdate)][:2] == [False, True]  # its final fix
+
+
+def test_huge_finite_samples_are_not_taken_for_non_finite():
+    # their sum overflows to inf: the one-pass finiteness screen must fall back to each value
+    t, w, f = rest_stream()
+    w[500] = [1.5e308, 1.5e308, -1e308]
+    f[600, 0] = np.nan
+    p, _ = run(PipelineSettings(min_rest_s=10.0, update_interval_s=100.0, **NAV), t, w, f)
+    assert p.counters.samples_nonfinite == 1  # only the NaN
+    assert p.counters.samples_forced_motion >= 1  # the huge one is beyond the clip limits
 
 
 def test_clock_gap_and_backwards_clock_end_the_rest():
