@@ -232,8 +232,7 @@ class ImuIngest:
                 stream.cal_epoch, stream.cal_since_pos = epoch, int(rows["_pos"][0])
                 stream.released = False
                 stream.offsets_rad_s = None
-            w = _columns(rows, ("xgyro", "ygyro", "zgyro"))
-            f = _columns(rows, ("xacc", "yacc", "zacc"))
+            f, w = _acc_gyro(rows)
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
                 w *= 1e-3
                 f *= MILLI_G_M_S2
@@ -304,12 +303,27 @@ class ImuIngest:
         return int(marks[i][1] + (t_s - marks[i][0]) * 1e6)
 
 
-def _columns(rows: np.ndarray, names: tuple[str, str, str]) -> np.ndarray:
-    """Three fields of a structured array as one fresh (n, 3) float64 array (one pass each)."""
-    out = np.empty((rows.shape[0], 3))
-    for j, name in enumerate(names):
-        out[:, j] = rows[name]
-    return out
+_ACC_GYRO = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")
+
+
+def _acc_gyro(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(acc, gyro) as (n, 3) float64 views of one fresh (n, 6) array.
+
+    Every IMU message has the six fields side by side with one type: read them as one strided
+    (n, 6) view and convert in a single pass (field by field as a fallback)."""
+    fields = [rows.dtype.fields[name] for name in _ACC_GYRO]
+    kind, first = fields[0][0], fields[0][1]
+    side_by_side = all(t == kind and off == first + j * kind.itemsize
+                       for j, (t, off) in enumerate(fields))
+    if side_by_side and rows.flags.c_contiguous and rows.shape[0]:
+        raw = np.ndarray((rows.shape[0], 6), dtype=kind, buffer=rows, offset=first,
+                         strides=(rows.dtype.itemsize, kind.itemsize))
+        x = raw.astype(np.float64)
+    else:
+        x = np.empty((rows.shape[0], 6))
+        for j, name in enumerate(_ACC_GYRO):
+            x[:, j] = rows[name]
+    return x[:, :3], x[:, 3:]
 
 
 def _distinct(values: np.ndarray) -> list[int]:

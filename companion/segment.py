@@ -189,7 +189,10 @@ class SegmentStats:
     def _base_blocks(self, xt: np.ndarray) -> None:
         """Hops of H samples, (H, nb, 6) as :func:`_hops` lays them out: falling half of the
         previous hump, rising half of the next. All hops at once, each exactly as alone."""
-        self._raw_var_sum = _running(self._raw_var_sum, xt.var(axis=0))
+        if len(self._complete) < self.min_blocks:
+            # only the white-noise fallback of summary() reads it, and only while there are fewer
+            # than min_blocks block means (merging leaves max_blocks / 2 >= min_blocks: never again)
+            self._raw_var_sum = _running(self._raw_var_sum, xt.var(axis=0))
         rises = (self._rise_w[:, None, None] * xt).sum(axis=0)
         falls = (self._fall_w[:, None, None] * xt).sum(axis=0)
         if self._rise_pending is not None:

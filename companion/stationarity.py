@@ -247,19 +247,23 @@ def quantize(omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray, gyro_lsb_rad_s: fl
     """
     w = np.asarray(omega_b_rad_s, dtype=np.float64)
     f = np.asarray(f_b_m_s2, dtype=np.float64)
-    x = np.empty((6, w.shape[0]))  # channel-major: the reductions below run over 6 long rows
+    n = w.shape[0]
+    x = np.empty((6, n))  # channel-major: the reductions below run over 6 long rows
     x[:3] = w.T
     x[3:] = f.T
-    ax = np.abs(x)
-    over_g, over_a = ax[:3] > GYRO_CLIP_RAD_S, ax[3:] > ACCEL_CLIP_M_S2
-    forced = over_g.any(axis=0) | over_a.any(axis=0)
-    if gyro_lsb_rad_s > 0.0:
-        forced |= (ax[:3] >= INT16_SATURATION_LSB * gyro_lsb_rad_s).any(axis=0)
-    if accel_lsb_m_s2 > 0.0:
-        forced |= (ax[3:] >= INT16_SATURATION_LSB * accel_lsb_m_s2).any(axis=0)
-    if over_g.any():
+    sat_g = INT16_SATURATION_LSB * gyro_lsb_rad_s if gyro_lsb_rad_s > 0.0 else math.inf
+    sat_a = INT16_SATURATION_LSB * accel_lsb_m_s2 if accel_lsb_m_s2 > 0.0 else math.inf
+    # screen: the largest magnitudes (4 reductions) tell whether any sample can be forced at all
+    big_g = max(float(x[:3].max()), -float(x[:3].min())) if n else 0.0
+    big_a = max(float(x[3:].max()), -float(x[3:].min())) if n else 0.0
+    if big_g <= GYRO_CLIP_RAD_S and big_g < sat_g and big_a <= ACCEL_CLIP_M_S2 and big_a < sat_a:
+        forced = np.zeros(n, dtype=bool)
+    else:
+        ax = np.abs(x)
+        over_g, over_a = ax[:3] > GYRO_CLIP_RAD_S, ax[3:] > ACCEL_CLIP_M_S2
+        forced = over_g.any(axis=0) | over_a.any(axis=0) | (ax[:3] >= sat_g).any(axis=0)
+        forced |= (ax[3:] >= sat_a).any(axis=0)
         np.clip(x[:3], -GYRO_CLIP_RAD_S, GYRO_CLIP_RAD_S, out=x[:3])
-    if over_a.any():
         np.clip(x[3:], -ACCEL_CLIP_M_S2, ACCEL_CLIP_M_S2, out=x[3:])
     x[:3] *= _GYRO_SCALE  # powers of two: exact
     x[3:] *= _ACCEL_SCALE

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from companion.imu import ImuIngest, best_stream, offset_param_names
+from companion.imu import IMU_NAMES, ImuIngest, _acc_gyro, best_stream, offset_param_names
 from companion.wire.reader import decoded_dtype
 
 
@@ -130,3 +130,18 @@ def test_after_a_reboot_only_that_boots_offsets_are_added_back():
     out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 4000, t0=1_000_000, dt=10_000, pos0=50_000)})
     assert out and all(b.omega_b_rad_s[0, 0] == 0.0 for _, _, b in out)
     assert "cannot be undone" in out[0][2].calibration_note
+
+
+@pytest.mark.parametrize("message", sorted(IMU_NAMES))
+def test_acc_gyro_columns_equal_field_by_field(message):
+    rng = np.random.default_rng(3)
+    rows = np.zeros(7, dtype=decoded_dtype(message))
+    names = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")
+    for name in names:
+        kind = rows.dtype.fields[name][0]
+        rows[name] = rng.normal(size=7) * 100 if kind.kind == "f" else rng.integers(-3000, 3000, 7)
+    for view in (rows, rows[::2], rows[:0]):  # contiguous (one strided pass), strided, empty
+        acc, gyro = _acc_gyro(view)
+        want = np.stack([view[n].astype(np.float64) for n in names], axis=1)
+        assert acc.shape == gyro.shape == (len(view), 3)
+        assert np.array_equal(acc, want[:, :3]) and np.array_equal(gyro, want[:, 3:])

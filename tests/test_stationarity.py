@@ -119,6 +119,29 @@ def test_quantize_truncates_like_int_and_flags_saturation():
     assert forced_float.tolist() == [False, False, True]  # float fields do not saturate at 32767
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([1e-4, 1.0, 32.7665, 32.7675, 64.0, 64.5, 400.0]),
+                          st.integers(0, 5), st.sampled_from([1.0, -1.0])), max_size=12),
+       st.booleans())
+def test_quantize_matches_the_one_sample_rule(spikes, int16):
+    # the array path screens with the batch's largest magnitudes; each sample must still get
+    # exactly the step() rule: clip, saturation at 32767 LSB (int16 fields only), int() truncation
+    lsb_g, lsb_a = (1e-3, 9.80665e-3) if int16 else (0.0, 0.0)
+    rng = np.random.default_rng(len(spikes))
+    x = rng.standard_normal((len(spikes) + 3, 6)) * 1e-2
+    for i, (mag, ch, sign) in enumerate(spikes):
+        x[i, ch] = sign * mag * (1.0 if ch < 3 else 4.0)
+    v, forced = quantize(x[:, :3], x[:, 3:], gyro_lsb_rad_s=lsb_g, accel_lsb_m_s2=lsb_a)
+    for k, row in enumerate(x.tolist()):
+        clip = [64.0] * 3 + [256.0] * 3
+        sat = [32766.5 * lsb_g] * 3 + [32766.5 * lsb_a] * 3
+        want_forced = any(abs(r) > c or (s > 0 and abs(r) >= s) for r, c, s in zip(row, clip, sat))
+        assert bool(forced[k]) == want_forced
+        clipped = [min(max(r, -c), c) for r, c in zip(row, clip)]
+        q = [GYRO_QUANTUM_RAD_S] * 3 + [ACCEL_QUANTUM_M_S2] * 3
+        assert v[:, k].tolist() == [int(r / qq) for r, qq in zip(clipped, q)]
+
+
 @settings(max_examples=30, deadline=None)
 @given(
     b=st.sampled_from([4, 5, 37, 250, 2048]),
