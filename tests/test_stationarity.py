@@ -135,11 +135,12 @@ def test_quantize_matches_the_one_sample_rule(spikes, int16):
     for k, row in enumerate(x.tolist()):
         clip = [64.0] * 3 + [256.0] * 3
         sat = [32766.5 * lsb_g] * 3 + [32766.5 * lsb_a] * 3
-        want_forced = any(abs(r) > c or (s > 0 and abs(r) >= s) for r, c, s in zip(row, clip, sat))
+        want_forced = any(abs(r) > c or (s > 0 and abs(r) >= s)
+                          for r, c, s in zip(row, clip, sat, strict=True))
         assert bool(forced[k]) == want_forced
-        clipped = [min(max(r, -c), c) for r, c in zip(row, clip)]
+        clipped = [min(max(r, -c), c) for r, c in zip(row, clip, strict=True)]
         q = [GYRO_QUANTUM_RAD_S] * 3 + [ACCEL_QUANTUM_M_S2] * 3
-        assert v[:, k].tolist() == [int(r / qq) for r, qq in zip(clipped, q)]
+        assert v[:, k].tolist() == [int(r / qq) for r, qq in zip(clipped, q, strict=True)]
 
 
 @settings(max_examples=30, deadline=None)
