@@ -64,6 +64,18 @@ def frames_in(path: Path) -> int:
     return sum(len(b) for b in read_tlog(path))
 
 
+def reader_only_s(path: Path) -> float:
+    """In-process seconds of the tlog reader alone (frames found and CRC-checked, the replay's
+    messages decoded): the floor under the whole replay, with no pipeline at all."""
+    from companion.replay import WANTED
+    from companion.wire.reader import read_tlog
+
+    t0 = time.perf_counter()
+    for batch in read_tlog(path, names=WANTED):
+        batch.arrays()
+    return time.perf_counter() - t0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--small-samples", type=int, default=200_000)
@@ -80,18 +92,23 @@ def main() -> int:
         replay_process(small)  # warm the bytecode cache (untimed)
         ours_small = [replay_process(small) for _ in range(args.repeats)]
         ours_big = [replay_process(big) for _ in range(args.repeats)]
+        reader_big = [reader_only_s(big) for _ in range(args.repeats)]
     pym_s = statistics.median(t for t, _ in pym)
     small_s = statistics.median(t for t, _ in ours_small)
     big_s = statistics.median(t for t, _ in ours_big)
     pym_rate, big_rate = n_small / pym_s, n_big / big_s
+    reader_s = statistics.median(reader_big)
     print(f"{'':42} {'messages':>10} {'seconds':>8} {'msgs/s':>10} {'peak MB':>8}")
     print(f"{'pymavlink parse only (200k log)':42} {n_small:>10,} {pym_s:>8.2f} {pym_rate:>10,.0f} {'':>8}")
     print(f"{'companion replay, whole process (200k log)':42} {n_small:>10,} {small_s:>8.2f} "
           f"{n_small / small_s:>10,.0f} {max(m for _, m in ours_small):>8.0f}")
     print(f"{'companion replay, whole process (big log)':42} {n_big:>10,} {big_s:>8.2f} "
           f"{big_rate:>10,.0f} {max(m for _, m in ours_big):>8.0f}")
+    print(f"{'companion.wire reader alone, in-process (big)':42} {n_big:>10,} {reader_s:>8.2f} "
+          f"{n_big / reader_s:>10,.0f} {'':>8}")
     print(f"ratio, 200k log, whole process vs pymavlink parse: {pym_s / small_s:.1f}x (target >= 20x)")
     print(f"ratio, big log, msgs/s vs pymavlink's:             {big_rate / pym_rate:.1f}x (target >= 100x)")
+    print(f"ratio, big log, reader alone vs pymavlink's:       {n_big / reader_s / pym_rate:.1f}x")
     print(f"medians of {args.repeats}; {os.cpu_count()} cores; machine shared, compare within this run")
     return 0
 

@@ -33,6 +33,16 @@ SCALAR_BATCH_MAX = 48  # batches up to this size take the per-sample path (no nu
 LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks of this size
 
 
+def sorted_median(values: np.ndarray) -> float:
+    """np.median's value (mean of the middle two for an even count) without np.median, whose
+    first call imports numpy.ma: 15 ms of a replay's start-up."""
+    v = np.sort(np.asarray(values, dtype=np.float64).reshape(-1))
+    k = v.shape[0] // 2
+    if v.shape[0] == 0:
+        return math.nan
+    return float(v[k]) if v.shape[0] % 2 else float((v[k - 1] + v[k]) / 2.0)
+
+
 # ----------------------------------------------------------------------------- input
 
 
@@ -625,7 +635,7 @@ class Pipeline:
                 continue
             ts = self._pre.times()
             d = np.diff(ts)
-            period = float(np.median(d))
+            period = sorted_median(d)
             gaps = np.nonzero(d > self.settings.max_gap_periods * period)[0]
             if gaps.size:
                 g = int(gaps[-1]) + 1

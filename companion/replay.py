@@ -19,7 +19,7 @@ from geographiclib.geodesic import Geodesic
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
-from companion.pipeline import FixUpdate, Pipeline
+from companion.pipeline import FixUpdate, Pipeline, sorted_median
 from companion.wire.reader import Counters, read_tlog_ahead
 
 GNSS_NAMES = frozenset({"GPS_RAW_INT", "GLOBAL_POSITION_INT"})
@@ -62,9 +62,9 @@ class _Gnss:
         if not m.any():
             return None
         return (
-            float(np.median(np.concatenate(self.lat_deg)[m])),
-            float(np.median(np.concatenate(self.lon_deg)[m])),
-            float(np.median(np.concatenate(self.alt_m)[m])),
+            sorted_median(np.concatenate(self.lat_deg)[m]),
+            sorted_median(np.concatenate(self.lon_deg)[m]),
+            sorted_median(np.concatenate(self.alt_m)[m]),
             int(m.sum()),
         )
 

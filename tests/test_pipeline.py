@@ -19,6 +19,7 @@ from companion.pipeline import (
     PipelineSettings,
     SegmentEnded,
     StateChanged,
+    sorted_median,
 )
 from sitl_replay.grades import gm_sigma_from_bias_instability, grade
 from sitl_replay.imu import Vibration, simulate
@@ -411,3 +412,9 @@ def test_long_rests_any_batch_split_gives_identical_events(pushes, data):
     cuts = [*cuts, *range(start, start + data.draw(st.integers(0, 3000)))]
     _, split = run(cfg, t, w, f, cuts=cuts)
     assert canon(split) == canon(whole)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=40))
+def test_sorted_median_is_numpys_median(values):
+    assert sorted_median(np.array(values)) == float(np.median(values))
