@@ -303,6 +303,10 @@ def test_home_after_origin_then_confirmed():
     ev = inj.on_message(hp, 50.2)
     assert [e.outcome for e in ev] == ["confirmed"] and inj.home_state == "confirmed"
     assert not [m for t in steps(50.25, 80.0) for m in inj.update(fix, True, t, TARGET).messages]
+    # Driving off afterwards: the status keeps "confirmed" for both, not "skipped: vehicle moving".
+    out = inj.update(fix, False, 80.1, TARGET)
+    assert not out.messages and not [e for e in out.events if e.action in ("origin", "home")]
+    assert inj.outcomes["origin"].outcome == inj.outcomes["home"].outcome == "confirmed"
 
 
 def test_home_failed_is_retried_with_back_off_then_refused():

@@ -381,8 +381,12 @@ class Injector:
             self.ext_state = "idle"
             self._ext_retry = _Retry(self.s.retry_delays_s)
         self._request_retry = None
+        # Origin and home are set once per boot: a final outcome (confirmed, refused, ...) stays
+        # the one the status reports; only what is still to be done is held back by the motion.
+        pending = {"origin": self.origin_state not in _FINAL, "home": self.home_state not in _FINAL,
+                   "gps_input": True, "external_position": True}
         for action in ("origin", "home", "gps_input", "external_position"):
-            if action in self.s.modes:
+            if action in self.s.modes and pending[action]:
                 self._skip(out, t, action, "vehicle moving")
 
     # --- origin --------------------------------------------------------------------------------
