@@ -82,6 +82,7 @@ class _Stream:
         self.released = False
         self.cal_epoch = 0  # the clock epoch (boot) the calibration decision is for
         self.cal_since_pos = -1  # offsets must have arrived after this byte position
+        self.cal_until_pos: int | None = None  # and before this one (the next boot), once known
         self.note = ""
         self.earth_rate_removed = False  # boot calibration known to have removed it, not undone
         self.offsets_rad_s: np.ndarray | None = None
@@ -99,9 +100,10 @@ class ImuIngest:
         self.system_id = system_id
         self.add_back_offsets = add_back_offsets
         self.streams: dict[StreamKey, _Stream] = {}
-        # (sysid, name) -> (value, byte position it arrived at): offsets read before a reboot
-        # no longer apply after it, since ArduPilot calibrates again at every boot.
-        self.params: dict[tuple[int, str], tuple[float, int]] = {}
+        # (sysid, name) -> every (value, byte position it arrived at), in arrival order: offsets
+        # belong to the boot they arrived in, since ArduPilot calibrates again at every boot (and
+        # one chunk may hold the end of a boot, the reboot and the next boot's offsets).
+        self.params: dict[tuple[int, str], list[tuple[float, int]]] = {}
 
     # -- parameters ---------------------------------------------------------------------------
     def _take_params(self, pv: np.ndarray) -> None:
@@ -109,22 +111,31 @@ class ImuIngest:
         for sysid, pid, value, pos in zip(*cols, strict=True):
             name = pid.split(b"\0", 1)[0].decode("ascii", "replace")
             if name.startswith("INS_GYR"):
-                self.params[(sysid, name)] = (float(value), int(pos))
+                self.params.setdefault((sysid, name), []).append((float(value), int(pos)))
 
-    def _param(self, sysid: int, name: str, since_pos: int = -1) -> float | None:
-        got = self.params.get((sysid, name))
-        return got[0] if got is not None and got[1] > since_pos else None
+    def _param(
+        self, sysid: int, name: str, since_pos: int = -1, until_pos: int | None = None
+    ) -> float | None:
+        """The newest value that arrived after byte position since_pos (and before until_pos)."""
+        for value, pos in reversed(self.params.get((sysid, name), ())):
+            if until_pos is not None and pos >= until_pos:
+                continue
+            return value if pos > since_pos else None
+        return None
 
-    def gyro_calibration(self, key: StreamKey, since_pos: int = -1) -> tuple[bool, np.ndarray | None, str]:
+    def gyro_calibration(
+        self, key: StreamKey, since_pos: int = -1, until_pos: int | None = None
+    ) -> tuple[bool, np.ndarray | None, str]:
         """(decided, offsets to add back or None, note) from the parameters seen so far; offsets
-        count only if they arrived after byte position since_pos (the boot they belong to)."""
-        cal = self._param(key.sysid, "INS_GYR_CAL")
+        count only if they arrived between byte positions since_pos and until_pos (the boot they
+        belong to; until_pos None: the boot is still running)."""
+        cal = self._param(key.sysid, "INS_GYR_CAL", until_pos=until_pos)
         if cal is None:
             return False, None, ""
         if cal == 0:
             return True, None, NO_CALIBRATION
         names = offset_param_names(_imu_index(key.message, key.imu_id))
-        vals = [self._param(key.sysid, n, since_pos) for n in names]
+        vals = [self._param(key.sysid, n, since_pos, until_pos) for n in names]
         if any(v is None for v in vals):
             return False, None, ""
         offs = np.array(vals, dtype=float)
@@ -167,7 +178,8 @@ class ImuIngest:
                 out.extend(self._ingest(stream, sel))
         # Streams still waiting for parameters are released once the parameters arrive.
         for stream in self.streams.values():
-            if not stream.released and self.gyro_calibration(stream.key, stream.cal_since_pos)[0]:
+            if not stream.released and self.gyro_calibration(stream.key, stream.cal_since_pos,
+                                                             stream.cal_until_pos)[0]:
                 out.extend(self._release(stream))
         return out
 
@@ -227,9 +239,11 @@ class ImuIngest:
         for epoch, idx, t_s in self._clock(stream, a):
             rows = a if idx.shape[0] == a.shape[0] else a[idx]
             if epoch != stream.cal_epoch:  # a reboot: this boot's offsets are still to be read
-                if not stream.released:
+                boot_pos = int(rows["_pos"][0])
+                if not stream.released:  # the old boot's samples: only the old boot's offsets
+                    stream.cal_until_pos = boot_pos
                     out.extend(self._release(stream))
-                stream.cal_epoch, stream.cal_since_pos = epoch, int(rows["_pos"][0])
+                stream.cal_epoch, stream.cal_since_pos, stream.cal_until_pos = epoch, boot_pos, None
                 stream.released = False
                 stream.offsets_rad_s = None
             f, w = _acc_gyro(rows)
@@ -256,8 +270,9 @@ class ImuIngest:
             log_map.append((float(t_s[i]), int(log_usec[i])))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
-        decided, offsets, note = self.gyro_calibration(stream.key, stream.cal_since_pos)
-        cal = self._param(stream.key.sysid, "INS_GYR_CAL")
+        decided, offsets, note = self.gyro_calibration(stream.key, stream.cal_since_pos,
+                                                       stream.cal_until_pos)
+        cal = self._param(stream.key.sysid, "INS_GYR_CAL", until_pos=stream.cal_until_pos)
         if not decided:
             note = (
                 "INS_GYR_CAL=1 but INS_GYROFFS_* are not in the log: the boot calibration removed the "

@@ -132,6 +132,30 @@ def test_after_a_reboot_only_that_boots_offsets_are_added_back():
     assert "cannot be undone" in out[0][2].calibration_note
 
 
+@pytest.mark.parametrize("old_boot_params", [False, True])
+def test_a_reboot_inside_one_chunk_keeps_each_boots_offsets(old_boot_params):
+    # One chunk holds the end of a boot whose samples wait for offsets, the reboot, and the new
+    # boot's calibration: the old samples must never get the new boot's offsets.
+    names = offset_param_names(0)
+    old = {names[0]: 5e-5, names[1]: -2e-5, names[2]: 1e-5}
+    new = {names[0]: -3e-5, names[1]: 4e-5, names[2]: 2e-5}
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(pos=0, INS_GYR_CAL=1.0)})
+    before = rows("HIGHRES_IMU", 100, t0=60_000_000, dt=10_000, pos0=1_000)
+    after = rows("HIGHRES_IMU", 100, t0=1_000_000, dt=10_000, pos0=50_000)
+    pv = [params(pos=200_000, **new)]
+    if old_boot_params:
+        pv.insert(0, params(pos=20_000, **old))
+    out = ing.feed({"HIGHRES_IMU": np.concatenate([before, after]), "PARAM_VALUE": np.concatenate(pv)})
+    by_epoch = {epoch: b for _, epoch, b in out}
+    np.testing.assert_allclose(by_epoch[1].omega_b_rad_s[0], list(new.values()), rtol=1e-6)
+    if old_boot_params:
+        np.testing.assert_allclose(by_epoch[0].omega_b_rad_s[0], list(old.values()), rtol=1e-6)
+    else:
+        assert by_epoch[0].omega_b_rad_s[0].tolist() == [0.0, 0.0, 0.0]
+        assert "cannot be undone" in by_epoch[0].calibration_note
+
+
 @pytest.mark.parametrize("message", sorted(IMU_NAMES))
 def test_acc_gyro_columns_equal_field_by_field(message):
     rng = np.random.default_rng(3)
