@@ -56,6 +56,7 @@ class LandmarkConfig:
 @dataclasses.dataclass(frozen=True)
 class VehicleConfig:
     alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0, doc="site altitude AMSL (m) for the fix")
+    sigma_alt_m: float = _spec(30.0, lo=0.01, hi=10000.0, doc="1-sigma of alt_m: GPS_INPUT vert_accuracy")
 
 
 def _pipe(name: str):
@@ -112,6 +113,7 @@ class InjectConfig:
     max_sigma_m: float = _spec(5000.0, lo=0.0, hi=1e7, doc="never inject a fix less certain than this")
     gps_input_rate_hz: float = _spec(5.0, lo=1.0, hi=50.0)
     accuracy_scale: float = _spec(1.0, lo=1.0, hi=1e3, doc="report accuracy x this (never below 1)")
+    satellites_visible: int = _spec(10, lo=0, hi=255, doc="GPS_INPUT satellite count (none are used)")
 
     @property
     def modes(self) -> frozenset[str]:

@@ -106,6 +106,21 @@ def test_gps_input_fields_as_decoded(lat, lon, heading, sigma_n, sigma_e, scale,
     assert m.time_usec == round(t * 1e6)
 
 
+def test_gps_input_altitude_sigma_and_satellites_come_from_the_config():
+    from companion.config import ConfigError, parse_config
+
+    cfg = parse_config({"vehicle": {"alt_m": 181.5, "sigma_alt_m": 2.5},
+                        "inject": {"mode": "gps_input", "satellites_visible": 0, "accuracy_scale": 2.0}})
+    s = InjectSettings.from_config(cfg.inject, cfg.vehicle)
+    m = roundtrip(gps_input_message(make_fix(), 10.0, s))
+    assert m.satellites_visible == 0 and m.vert_accuracy == pytest.approx(5.0) and m.vert_accuracy >= 5.0
+    assert InjectSettings.from_config(parse_config({}).inject).sigma_alt_m == 30.0  # no vehicle section
+    with pytest.raises(ConfigError, match=r"inject\.satellites_visible"):
+        parse_config({"inject": {"satellites_visible": 300}})
+    with pytest.raises(ConfigError, match=r"vehicle\.sigma_alt_m"):
+        parse_config({"vehicle": {"sigma_alt_m": 0.0}})
+
+
 @pytest.mark.parametrize(("heading", "yaw"), [(0.0, 36000), (359.996, 36000), (0.004, 36000), (90.0, 9000)])
 def test_gps_input_yaw_north_is_36000(heading, yaw):
     m = roundtrip(gps_input_message(make_fix(heading_deg=heading), 1.0, InjectSettings()))

@@ -64,11 +64,12 @@ class InjectSettings:
     accuracy_scale: float = 1.0  # GPS_INPUT accuracies x this: may only make them larger
     gps_input_rate_hz: float = 5.0  # ArduPilot drops the GPS after about 4 s of silence
     # The altitude comes from the configuration (site survey or map), not from the inertial fix;
-    # its 1-sigma is therefore a setting too. 30 m is a conservative map-altitude figure.
+    # its 1-sigma is therefore a setting too ([vehicle] sigma_alt_m). 30 m: a conservative map figure.
     sigma_alt_m: float = 30.0
     speed_accuracy_m_s: float = 0.1  # at rest by the detector's standard: speed is ~0
     # No satellites are involved. The count only feeds the driver's align check (>= 6); the
     # honest accuracy fields are what keep a km-level fix from being trusted (MAVLINK.md).
+    # [inject] satellites_visible: lower it to keep a vehicle's GPS checks from ever passing.
     satellites_visible: int = 10
     max_sigma_heading_deg: float = 5.0  # send yaw only when known this well, else 0 = unknown
     retry_delays_s: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)  # waits after try 1..; 5 tries
@@ -99,15 +100,19 @@ class InjectSettings:
         return len(self.retry_delays_s) + 1
 
     @classmethod
-    def from_config(cls, inject_cfg: Any, **overrides: Any) -> InjectSettings:
-        """From companion.config's InjectConfig (mode, max_sigma_m, gps_input_rate_hz, ...)."""
-        return cls(
-            modes=parse_modes(inject_cfg.mode),
-            max_sigma_m=inject_cfg.max_sigma_m,
-            accuracy_scale=getattr(inject_cfg, "accuracy_scale", 1.0),
-            gps_input_rate_hz=getattr(inject_cfg, "gps_input_rate_hz", 5.0),
-            **overrides,
-        )
+    def from_config(cls, inject_cfg: Any, vehicle_cfg: Any = None, **overrides: Any) -> InjectSettings:
+        """From companion.config's InjectConfig (mode, max_sigma_m, gps_input_rate_hz, ...) and
+        VehicleConfig (sigma_alt_m: the configured site altitude is as good as its source)."""
+        kwargs: dict[str, Any] = {
+            "modes": parse_modes(inject_cfg.mode),
+            "max_sigma_m": inject_cfg.max_sigma_m,
+            "accuracy_scale": inject_cfg.accuracy_scale,
+            "gps_input_rate_hz": inject_cfg.gps_input_rate_hz,
+            "satellites_visible": inject_cfg.satellites_visible,
+        }
+        if vehicle_cfg is not None:
+            kwargs["sigma_alt_m"] = vehicle_cfg.sigma_alt_m
+        return cls(**{**kwargs, **overrides})
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,7 @@ class LiveService:
                 if link is not None
                 else MavlinkLink(LinkSettings.from_config(cfg.mavlink, cfg.imu))
             )
-            self.injector = Injector(InjectSettings.from_config(cfg.inject))
+            self.injector = Injector(InjectSettings.from_config(cfg.inject, cfg.vehicle))
             if bus is None and cfg.zenoh.enabled:
                 bus = FixBus(BusSettings.from_config(cfg.zenoh))
         except (LinkError, BusError, ValueError) as exc:
