@@ -114,6 +114,7 @@ class InjectConfig:
     gps_input_rate_hz: float = _spec(5.0, lo=1.0, hi=50.0)
     accuracy_scale: float = _spec(1.0, lo=1.0, hi=1e3, doc="report accuracy x this (never below 1)")
     satellites_visible: int = _spec(10, lo=0, hi=255, doc="GPS_INPUT satellite count (none are used)")
+    origin_wait_s: float = _spec(0.0, lo=0.0, hi=86400.0, doc="rest after the first good fix, before origin")
 
     @property
     def modes(self) -> frozenset[str]:

@@ -278,6 +278,22 @@ def test_origin_unsupported_falls_back_and_is_confirmed():
     assert [e.outcome for e in ev] == ["confirmed"] and inj.origin_state == "confirmed"
 
 
+def test_origin_waits_for_a_better_fix_when_asked():
+    inj = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=30.0))
+    first = make_fix(sigma_north_m=3000.0)
+    assert not inj.update(first, True, 50.0, TARGET).messages  # good enough, but wait
+    assert "origin_wait_s = 30 s" in inj.outcomes["origin"].reason
+    assert not [m for t in steps(50.05, 70.0) for m in inj.update(first, True, t, TARGET).messages]
+    inj.update(first, False, 70.0, TARGET)  # drove off: the wait starts again at the next rest
+    second = make_fix(sigma_north_m=3000.0, t_start_s=72.0, t_end_s=75.0)
+    assert not [m for t in steps(75.0, 104.9) for m in inj.update(second, True, t, TARGET).messages]
+    better = make_fix(lat_deg=50.46, sigma_north_m=900.0, t_start_s=72.0, t_end_s=104.0)
+    (msg,) = inj.update(better, True, 105.0, TARGET).messages  # 30 s into this rest: the newest fix
+    assert msg.command == 611 and msg.x == round(50.46e7)
+    with pytest.raises(ValueError, match="origin_wait_s"):
+        InjectSettings(origin_wait_s=-1.0)
+
+
 def test_origin_failed_is_already_set_and_home_checks_the_existing_origin():
     inj = Injector(InjectSettings(modes=frozenset({"origin", "home"})))
     fix = make_fix()  # 1-sigma 1230 m

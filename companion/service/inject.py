@@ -74,6 +74,9 @@ class InjectSettings:
     max_sigma_heading_deg: float = 5.0  # send yaw only when known this well, else 0 = unknown
     retry_delays_s: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)  # waits after try 1..; 5 tries
     external_min_interval_s: float = 5.0  # a new fix resets the EKF position at most this often
+    # ArduPilot takes the origin once per boot: after the first fix good enough, keep collecting
+    # this long at rest (IMU time) so that a better fix becomes the origin. 0: the first one.
+    origin_wait_s: float = 0.0
     gps_id: int = 0
 
     def __post_init__(self) -> None:
@@ -94,6 +97,8 @@ class InjectSettings:
             raise ValueError("inject.sigma_alt_m and speed_accuracy_m_s must be > 0")
         if not 0 <= self.satellites_visible <= 255:
             raise ValueError("inject.satellites_visible must be 0..255")
+        if not (self.origin_wait_s >= 0 and math.isfinite(self.origin_wait_s)):
+            raise ValueError(f"inject.origin_wait_s must be a finite number >= 0, got {self.origin_wait_s}")
 
     @property
     def max_tries(self) -> int:
@@ -109,6 +114,7 @@ class InjectSettings:
             "accuracy_scale": inject_cfg.accuracy_scale,
             "gps_input_rate_hz": inject_cfg.gps_input_rate_hz,
             "satellites_visible": inject_cfg.satellites_visible,
+            "origin_wait_s": inject_cfg.origin_wait_s,
         }
         if vehicle_cfg is not None:
             kwargs["sigma_alt_m"] = vehicle_cfg.sigma_alt_m
@@ -267,6 +273,7 @@ class Injector:
         self._gps_next_s: float | None = None
         self._gps_warned = False
         self._last_motion_s = -math.inf
+        self._origin_ready_since_s: float | None = None  # first usable fix of this rest (origin_wait_s)
         self._skip_reason: dict[str, str] = {}
         self.autopilot_origin: tuple[int, int, int] | None = None  # as reported (degE7, mm)
         self.autopilot_home: tuple[int, int, int] | None = None
@@ -371,6 +378,7 @@ class Injector:
 
     def _on_motion(self, out: InjectOutput, t: float) -> None:
         self._last_motion_s = t
+        self._origin_ready_since_s = None
         self._gps_next_s = None
         if self._gps_streaming:
             self._gps_streaming = False
@@ -409,6 +417,13 @@ class Injector:
         if why is not None:
             self._skip(out, t, "origin", why)
             return
+        if st == "idle" and self.s.origin_wait_s > 0:
+            if self._origin_ready_since_s is None:
+                self._origin_ready_since_s = t
+            if t < self._origin_ready_since_s + self.s.origin_wait_s:
+                self._skip(out, t, "origin", f"waiting origin_wait_s = {self.s.origin_wait_s:g} s at rest "
+                           "for a better fix (the origin is set once per boot)")
+                return
         retry = self._origin_retry
         if not retry.due(t):
             return
