@@ -305,6 +305,35 @@ def test_tcp_link_opens_late_and_locks(tlog):
         link.close()
 
 
+def test_tcp_to_a_host_that_does_not_answer_fails_within_the_link_timeout():
+    import socket
+
+    # A loopback listener with a full backlog drops SYNs: connect() hangs as for a dead host.
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(0)
+    port = srv.getsockname()[1]
+    fill = []
+    try:
+        for _ in range(4):
+            c = socket.socket()
+            c.setblocking(False)
+            c.connect_ex(("127.0.0.1", port))
+            fill.append(c)
+        time.sleep(0.1)
+        link = MavlinkLink(LinkSettings(url=f"tcp:127.0.0.1:{port}", link_timeout_s=0.5, imu_rate_hz=0))
+        t0 = time.monotonic()
+        events = link.open()
+        assert time.monotonic() - t0 < 2.0  # not the kernel's ~2 minutes
+        assert [e.kind for e in events] == ["open_failed"] and "timed out" in events[0].detail
+        assert socket.getdefaulttimeout() is None  # the process-wide default is restored
+        link.close()
+    finally:
+        for c in fill:
+            c.close()
+        srv.close()
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import socket
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -227,6 +228,23 @@ class _StreamRequest:
     deadline_s: float | None = None
 
 
+@contextlib.contextmanager
+def _connect_timeout(timeout_s: float | None):
+    """pymavlink's tcp: connects a blocking socket with no timeout: to a host that does not
+    answer (down, or a full backlog) that is the kernel's ~2 minutes, during which the service
+    would do nothing at all. Its socket is created inside mavlink_connection, so the default
+    timeout is set around that call only (pymavlink makes the socket non-blocking afterwards)."""
+    if timeout_s is None:
+        yield
+        return
+    old = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(timeout_s)
+    try:
+        yield
+    finally:
+        socket.setdefaulttimeout(old)
+
+
 class MavlinkLink:
     """AutopilotLink over a pymavlink connection string (udpin, udpout, tcp, tcpin, serial).
 
@@ -290,14 +308,15 @@ class MavlinkLink:
     def _open(self, now: float, events: list[LinkEvent]) -> None:
         s = self.settings
         try:
-            conn = self._connect(
-                s.url,
-                baud=s.baud,
-                source_system=s.source_system,
-                source_component=s.source_component,
-                dialect="ardupilotmega",
-                retries=0,  # pymavlink's tcp: would otherwise sleep 1 s per failed try
-            )
+            with _connect_timeout(s.link_timeout_s if s.url.startswith("tcp:") else None):
+                conn = self._connect(
+                    s.url,
+                    baud=s.baud,
+                    source_system=s.source_system,
+                    source_component=s.source_component,
+                    dialect="ardupilotmega",
+                    retries=0,  # pymavlink's tcp: would otherwise sleep 1 s per failed try
+                )
         except (OSError, ValueError) as exc:
             self.counters["open_failures"] += 1
             self._next_open_s = now + s.reopen_period_s
