@@ -10,6 +10,7 @@ peak memory of the replay process must not grow with the log. Medians of --repea
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -44,18 +45,30 @@ def pymavlink_parse_s(path: Path) -> tuple[float, int]:
 ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
+# The replay runs in a child that reports its own peak RSS (VmHWM of its address space). The
+# rusage maxrss from wait4 is not used: Linux carries the pre-exec RSS into it, and a child
+# spawned by this (large) process would report the bench's own peak instead of the replay's.
+_CHILD = """import runpy, sys
+sys.argv = ["companion", *sys.argv[1:]]
+try:
+    runpy.run_module("companion", run_name="__main__", alter_sys=True)
+finally:
+    with open("/proc/self/status") as status:
+        sys.stderr.write("".join(line for line in status if line.startswith("VmHWM")))
+"""
+
+
 def replay_process(path: Path) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MB) of `companion replay --json` as a separate process."""
-    cmd = [sys.executable, "-m", "companion", "replay", str(path), "--config", str(path.with_suffix(".toml")),
+    cmd = [sys.executable, "-c", _CHILD, "replay", str(path), "--config", str(path.with_suffix(".toml")),
            "--json", "--no-progress"]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=ENV)
-    _, status, usage = os.wait4(proc.pid, 0)
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV, text=True)
     wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
-        raise SystemExit(f"companion replay failed with {proc.returncode}")
-    return wall, usage.ru_maxrss / 1024
+        raise SystemExit(f"companion replay failed with {proc.returncode}: {proc.stderr[-500:]}")
+    hwm = [line.split() for line in proc.stderr.splitlines() if line.startswith("VmHWM")]
+    return wall, float(hwm[-1][1]) / 1024 if hwm else math.nan
 
 
 def frames_in(path: Path) -> int:
@@ -86,13 +99,14 @@ def main() -> int:
         small, big = Path(tmp) / "small.tlog", Path(tmp) / "big.tlog"
         simulate(small, args.small_samples)
         simulate(big, args.big_samples)
-        n_small, n_big = frames_in(small), frames_in(big)
-        pym = [pymavlink_parse_s(small) for _ in range(args.repeats)]
-        assert all(n == n_small for _, n in pym), "pymavlink and companion.wire disagree on the count"
+        # the replay processes first, while this process is still small (it forks them)
         replay_process(small)  # warm the bytecode cache (untimed)
         ours_small = [replay_process(small) for _ in range(args.repeats)]
         ours_big = [replay_process(big) for _ in range(args.repeats)]
+        pym = [pymavlink_parse_s(small) for _ in range(args.repeats)]
         reader_big = [reader_only_s(big) for _ in range(args.repeats)]
+        n_small, n_big = frames_in(small), frames_in(big)
+        assert all(n == n_small for _, n in pym), "pymavlink and companion.wire disagree on the count"
     pym_s = statistics.median(t for t, _ in pym)
     small_s = statistics.median(t for t, _ in ours_small)
     big_s = statistics.median(t for t, _ in ours_big)

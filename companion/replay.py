@@ -57,14 +57,18 @@ class _Gnss:
         """Median GNSS position over a tlog-time span: (lat, lon, alt, count) or None."""
         if not self.log_usec:
             return None
-        t = np.concatenate(self.log_usec)
+        for name in ("log_usec", "lat_deg", "lon_deg", "alt_m"):  # joined once, for all fixes
+            parts = getattr(self, name)
+            if len(parts) > 1:
+                setattr(self, name, [np.concatenate(parts)])
+        t = self.log_usec[0]
         m = (t >= t0_usec) & (t <= t1_usec)
         if not m.any():
             return None
         return (
-            sorted_median(np.concatenate(self.lat_deg)[m]),
-            sorted_median(np.concatenate(self.lon_deg)[m]),
-            sorted_median(np.concatenate(self.alt_m)[m]),
+            sorted_median(self.lat_deg[0][m]),
+            sorted_median(self.lon_deg[0][m]),
+            sorted_median(self.alt_m[0][m]),
             int(m.sum()),
         )
 
