@@ -519,13 +519,11 @@ class Pipeline:
         # a finite sum has no NaN or inf in it (both propagate): one pass in the usual case
         with np.errstate(over="ignore", invalid="ignore"):
             total = t + w[:, 0] + w[:, 1] + w[:, 2] + f[:, 0] + f[:, 1] + f[:, 2]
-        if np.isfinite(total).all():
-            ok = None
-        else:  # (a sum of huge finite values may overflow: test each value)
+        if not np.isfinite(total).all():  # (huge finite values may overflow it: test each one)
             ok = np.isfinite(t) & np.isfinite(w).all(axis=1) & np.isfinite(f).all(axis=1)
-        if ok is not None and not ok.all():
-            self._counters.samples_nonfinite += int(t.shape[0] - np.count_nonzero(ok))
-            t, w, f = t[ok], w[ok], f[ok]
+            if not ok.all():
+                self._counters.samples_nonfinite += int(t.shape[0] - np.count_nonzero(ok))
+                t, w, f = t[ok], w[ok], f[ok]
         if t.shape[0] > 1 or (t.shape[0] == 1 and self._t_last is not None):
             prev = np.concatenate(([self._t_last if self._t_last is not None else -math.inf],
                                    t[:-1]))
