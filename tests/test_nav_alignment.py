@@ -118,3 +118,12 @@ def test_unknown_method_and_pole():
         latitude(w_b, f_b, method="sine")
     with pytest.raises(ValueError, match="heading is undefined"):
         gyrocompass([0, 0, -EARTH_RATE_RAD_S], [0, 0, -9.8])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3), min_size=6, max_size=6))
+def test_cross_is_numpys_to_the_bit(v):
+    from companion.nav.alignment import _cross
+
+    a, b = np.array(v[:3]), np.array(v[3:])
+    assert _cross(a, b).tobytes() == np.cross(a, b).tobytes()

@@ -65,6 +65,14 @@ def level_attitude(f_b_m_s2) -> tuple[float, float]:
     return roll, pitch
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors: the products and differences of np.cross (same rounding), without
+    its axis handling, which costs 40 us a call (the attitude Jacobian makes 26)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def body_to_ned_dcm(omega_b_rad_s, f_b_m_s2) -> np.ndarray:
     """C_b^n from the two vectors at rest: the NED axes resolved in the body frame are its rows.
 
@@ -75,7 +83,7 @@ def body_to_ned_dcm(omega_b_rad_s, f_b_m_s2) -> np.ndarray:
     w = vector3("omega_b_rad_s", omega_b_rad_s)
     f = vector3("f_b_m_s2", f_b_m_s2)
     d = -f / np.linalg.norm(f)
-    e = np.cross(d, w)
+    e = _cross(d, w)
     norm_e = float(np.linalg.norm(e))
     if norm_e <= 1e-12 * float(np.linalg.norm(w)):
         raise ValueError(
@@ -83,7 +91,7 @@ def body_to_ned_dcm(omega_b_rad_s, f_b_m_s2) -> np.ndarray:
             "undefined (at a pole, or the gyro does not resolve the Earth rate)"
         )
     e /= norm_e
-    n = np.cross(e, d)
+    n = _cross(e, d)
     return np.vstack([n, e, d])
 
 
