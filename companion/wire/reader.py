@@ -578,6 +578,8 @@ def read_tlog_ahead(
         except BaseException as exc:  # re-raised in the consumer
             hand_over(("error", exc))
 
+    # Cleanup is the finally below (stop, then join); daemon only so that an iterator nobody
+    # closes cannot hold the interpreter at exit.
     worker = threading.Thread(target=produce, name="tlog-reader", daemon=True)
     worker.start()
     try:
