@@ -146,9 +146,9 @@ def main() -> None:
           f"{naive_us:7.2f} us/sample")
 
     batch = statistics.median(
-        _time(lambda: [ImuBatch(t[i:i + 1], w[i:i + 1], f[i:i + 1]) for i in range(20_000)])
+        _time(lambda: [ImuBatch.adopt(t[i:i + 1], w[i:i + 1], f[i:i + 1]) for i in range(20_000)])
         for _ in range(args.repeats)) / 20_000 * 1e6
-    print(f"  (ImuBatch construction, done by the ingestion, 1 sample: {batch:.2f} us)")
+    print(f"  (ImuBatch.adopt, as the ingestion builds one, 1 sample: {batch:.2f} us)")
     print("ratios (naive loop / pipeline, per sample; the pipeline also keeps the segment "
           "statistics and emits fixes):")
     for size, us in results.items():
