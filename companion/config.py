@@ -17,6 +17,7 @@ from typing import Any
 from companion.nav import LATITUDE_METHODS, LONGITUDE_METHODS, Landmark
 from companion.nav.longitude import DEFAULT_MAX_RANGE_M
 from companion.pipeline import PipelineSettings
+from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 
 IMU_MESSAGES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
 INJECT_MODES = ("origin", "home", "gps_input", "external_position")
@@ -221,13 +222,8 @@ def _check_semantics(cfg: Config) -> None:
             f"{', '.join(INJECT_MODES)} joined by '+'"
         )
     key = cfg.mavlink.signing_key_hex
-    if key is not None:
-        try:
-            ok = len(bytes.fromhex(key)) == 32
-        except ValueError:
-            ok = False
-        if not ok:
-            raise ConfigError("mavlink.signing_key_hex: expected 64 hex digits (a 32-byte key)")
+    if key is not None and signing_key_from_hex(key) is None:
+        raise ConfigError(f"mavlink.signing_key_hex: {SIGNING_KEY_ERROR}")
     names = [lm.name for lm in cfg.landmark]
     if len(set(names)) != len(names):
         raise ConfigError(f"landmark.name: names must be unique, got {names}")

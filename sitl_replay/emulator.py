@@ -25,6 +25,7 @@ from typing import Any, TextIO
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 from companion.wire.reader import TlogError, read_tlog
 
 # In MAVLink's development.xml only, not yet in the ardupilotmega dialect pymavlink ships.
@@ -114,13 +115,10 @@ class EmulatorSettings:
 
 
 def signing_key(key_hex: str, label: str) -> bytes:
-    """The 32-byte MAVLink 2 signing key from 64 hex digits (mavlink.io/en/guide/message_signing)."""
-    try:
-        key = bytes.fromhex(key_hex)
-    except ValueError:
-        key = b""
-    if len(key) != 32:
-        raise EmulatorError(f"{label}: expected 64 hex digits (a 32-byte key)")
+    """The 32-byte MAVLink 2 signing key from 64 hex digits; EmulatorError naming `label`."""
+    key = signing_key_from_hex(key_hex)
+    if key is None:
+        raise EmulatorError(f"{label}: {SIGNING_KEY_ERROR}")
     return key
 
 

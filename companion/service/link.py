@@ -19,6 +19,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 from companion.wire.reader import Batch, StreamParser, decoded_dtype
 
 log = logging.getLogger(__name__)
@@ -132,12 +133,9 @@ class LinkSettings:
     def signing_key(self) -> bytes | None:
         if self.signing_key_hex is None:
             return None
-        try:
-            key = bytes.fromhex(self.signing_key_hex)
-        except ValueError:
-            key = b""
-        if len(key) != 32:
-            raise LinkError("mavlink.signing_key_hex: expected 64 hex digits (a 32-byte key)")
+        key = signing_key_from_hex(self.signing_key_hex)
+        if key is None:
+            raise LinkError(f"mavlink.signing_key_hex: {SIGNING_KEY_ERROR}")
         return key
 
     @classmethod

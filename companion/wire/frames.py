@@ -34,6 +34,19 @@ class WireError(ValueError):
     """Bad input to the MAVLink codec (unknown message or field, value out of range)."""
 
 
+SIGNING_KEY_ERROR = "expected 64 hex digits (a 32-byte key)"
+
+
+def signing_key_from_hex(key_hex: str) -> bytes | None:
+    """The 32-byte MAVLink 2 signing secret from 64 hex digits (mavlink.io/en/guide/message_signing),
+    or None when the text is not that; each caller says so in its own words."""
+    try:
+        key = bytes.fromhex(key_hex)
+    except (ValueError, TypeError):
+        return None
+    return key if len(key) == 32 else None
+
+
 # --- message layouts -------------------------------------------------------------------------
 
 
