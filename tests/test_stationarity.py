@@ -28,21 +28,22 @@ from companion.stationarity import (
 from sitl_replay.grades import grade
 from sitl_replay.imu import Vibration, simulate
 
+# The durations the tests use (the pipeline's defaults, written out: the tests do not read them).
+DURATIONS = dict(
+    window_s=0.1,
+    block_s=0.25,
+    settle_s=1.0,
+    edge_trim_s=1.0,
+    reference_s=60.0,
+    false_alarm=1e-9,
+    max_rate_deg_s=5.0,
+    max_jitter_deg_s=0.5,
+    max_jitter_m_s2=0.3,
+)
+
 
 def detector(rate_hz: float, **kw) -> StationarityDetector:
-    args = dict(
-        window_s=0.1,
-        block_s=0.25,
-        settle_s=1.0,
-        edge_trim_s=1.0,
-        reference_s=60.0,
-        false_alarm=1e-9,
-        max_rate_deg_s=5.0,
-        max_jitter_deg_s=0.5,
-        max_jitter_m_s2=0.3,
-    )
-    args.update(kw)
-    return StationarityDetector(DetectorConfig.for_rate(rate_hz, **args))
+    return StationarityDetector(DetectorConfig.for_rate(rate_hz, **{**DURATIONS, **kw}))
 
 
 def run_steps(det: StationarityDetector, w: np.ndarray, f: np.ndarray) -> list:
@@ -172,18 +173,7 @@ def test_block_moments_match_exact_rational_arithmetic(b, scale, offset, seed):
 
 
 def test_configuration_in_samples():
-    cfg = DetectorConfig.for_rate(
-        200.0,
-        window_s=0.1,
-        block_s=0.25,
-        settle_s=1.0,
-        edge_trim_s=1.0,
-        reference_s=60.0,
-        false_alarm=1e-9,
-        max_rate_deg_s=5.0,
-        max_jitter_deg_s=0.5,
-        max_jitter_m_s2=0.3,
-    )
+    cfg = DetectorConfig.for_rate(200.0, **DURATIONS)
     assert (
         cfg.half_window,
         cfg.block_len,
@@ -191,36 +181,14 @@ def test_configuration_in_samples():
         cfg.trim_blocks,
         cfg.reference_blocks,
     ) == (10, 50, 4, 4, 240)
-    slow = DetectorConfig.for_rate(
-        2.0,
-        window_s=0.1,
-        block_s=0.25,
-        settle_s=1.0,
-        edge_trim_s=1.0,
-        reference_s=60.0,
-        false_alarm=1e-9,
-        max_rate_deg_s=5.0,
-        max_jitter_deg_s=0.5,
-        max_jitter_m_s2=0.3,
-    )
+    slow = DetectorConfig.for_rate(2.0, **DURATIONS)
     assert (slow.half_window, slow.block_len, slow.settle_blocks) == (
         1,
         4,
         2,
     )  # still works at 2 Hz
     with pytest.raises(ValueError, match="rate_hz"):
-        DetectorConfig.for_rate(
-            0.0,
-            window_s=0.1,
-            block_s=0.25,
-            settle_s=1.0,
-            edge_trim_s=1.0,
-            reference_s=60.0,
-            false_alarm=1e-9,
-            max_rate_deg_s=5.0,
-            max_jitter_deg_s=0.5,
-            max_jitter_m_s2=0.3,
-        )
+        DetectorConfig.for_rate(0.0, **DURATIONS)
 
 
 # ----------------------------------------------------------------------------- decisions
