@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geographiclib.geodesic import Geodesic
+from helpers_compare import assert_close_nested
 from pymavlink import mavutil
 
 from companion.cli import main as companion_main
@@ -316,12 +317,8 @@ def test_golden_cli_output_on_the_bundled_sample(monkeypatch):
     want = [json.loads(line) for line in GOLDEN.read_text().splitlines()]
     assert [g["type"] for g in got] == [w["type"] for w in want]
     for g, w in zip(got, want, strict=True):
-        assert g.keys() == w.keys()
-        for k, v in w.items():
-            if isinstance(v, float):
-                assert g[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
-            elif k != "log":
-                assert g[k] == v, k
+        g.pop("log", None), w.pop("log", None)  # the path differs between checkouts
+        assert_close_nested(g, w)
 
 
 def test_readable_table_without_json(capsys):
@@ -338,3 +335,12 @@ def test_replay_copes_with_a_copy_of_the_real_log_with_no_config(tmp_path):
     lines = [json.loads(x) for x in r.stdout.splitlines()]
     assert lines[-1]["type"] == "summary"
     assert all(not x["valid"] for x in lines[:-1])
+
+
+def test_nested_comparison_catches_a_real_change_and_forgives_last_bits():
+    want = [json.loads(line) for line in GOLDEN.read_text().splitlines()]
+    last_bits = json.loads(json.dumps(want).replace("1.4014611363069864", "1.4014611362381655"))
+    assert_close_nested(last_bits, want)
+    changed = json.loads(json.dumps(want).replace("1.4014611363069864", "1.4015"))
+    with pytest.raises(AssertionError, match=r"error_sigmas"):
+        assert_close_nested(changed, want)
