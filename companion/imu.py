@@ -1,7 +1,8 @@
 """IMU ingestion: MAVLink IMU messages (decoded by companion.wire) into SI samples on their own clock.
 
-One stream per (message, system, component, IMU id): streams are never mixed. Clock wraps,
-duplicates, backward steps and reboots are handled and counted; ArduPilot's boot gyro
+One stream per (message, system, component, IMU id): streams are never mixed. Each stream's clock
+is put in order by companion.clock (reorder window, repeats, wild stamps, wraps, reboots, all
+counted); ArduPilot's boot gyro
 calibration is read from PARAM_VALUE and, when its offsets are known, undone (MAVLINK.md).
 """
 
@@ -13,6 +14,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from companion.clock import ClockCounters, StreamClock
 from companion.nav.constants import STANDARD_GRAVITY_M_S2
 from companion.pipeline import ImuBatch
 
@@ -20,8 +22,6 @@ from companion.pipeline import ImuBatch
 IMU_PRIORITY = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU", "SCALED_IMU2", "SCALED_IMU3")
 IMU_NAMES = frozenset(IMU_PRIORITY)
 MILLI_G_M_S2 = STANDARD_GRAVITY_M_S2 * 1e-3
-# A backward step of more than this is a reboot (time since boot restarted), not a reordering.
-REBOOT_STEP_US = 2_000_000
 # Samples held back waiting for INS_GYR_CAL / INS_GYROFFS_* before going on without them.
 PARAM_WAIT_S = 30.0
 NO_CALIBRATION = "INS_GYR_CAL=0: no boot gyro calibration"
@@ -55,26 +55,15 @@ def offset_param_names(imu_index: int) -> tuple[str, str, str]:
     return (stem + "X", stem + "Y", stem + "Z")
 
 
-@dataclasses.dataclass
-class ClockCounters:
-    duplicates: int = 0
-    backward: int = 0
-    wraps: int = 0
-    reboots: int = 0
-    stale: int = 0  # HIGHRES_IMU samples whose fields_updated says the IMU fields are old
-
-    def as_dict(self) -> dict[str, int]:
-        return dataclasses.asdict(self)
-
-
 class _Stream:
     """Clock and calibration state of one IMU stream."""
 
     def __init__(self, key: StreamKey) -> None:
         self.key = key
-        self.last_raw: int | None = None  # last accepted raw clock value (us or ms, unwrapped)
-        self.wrap_offset = 0
-        self.epoch = 0
+        self.clock: StreamClock | None = None  # created with the first sample (us or ms)
+        self.next_seq = 0  # arrival number of the next sample
+        self.held_rows: np.ndarray | None = None  # rows the clock still holds, from held_seq0 on
+        self.held_seq0 = 0
         self.counters = ClockCounters()
         self.samples = 0
         self.held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
@@ -184,47 +173,50 @@ class ImuIngest:
         return out
 
     def finish(self) -> list[tuple[StreamKey, int, ImuBatch]]:
-        """End of input: release what is still held back for want of parameters."""
+        """End of input: what the clocks still hold, and what waits for parameters."""
         out = []
         for stream in self.streams.values():
+            out.extend(self._take_runs(stream, self._flush_clock(stream)))
             if not stream.released:
                 out.extend(self._release(stream))
         return out
 
     def _clock(self, stream: _Stream, a: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        """Split into (epoch, row index, t_s) runs with strictly increasing time."""
+        """Put the samples in clock order (companion.clock): (epoch, rows, t_s) runs, strictly
+        increasing in time. Rows the clock still holds (reorder window, candidates for a new
+        clock) are kept for the next chunk."""
         ms = "time_boot_ms" in a.dtype.names
+        scale_us = 1000 if ms else 1
+        if stream.clock is None:
+            stream.clock = StreamClock(scale_us=scale_us, wraps=ms, counters=stream.counters)
         raw = (a["time_boot_ms"] if ms else a["time_usec"]).astype(np.int64)
+        seq0 = stream.next_seq
+        stream.next_seq += raw.shape[0]
+        releases = stream.clock.feed(raw, seq0)
+        if stream.held_rows is not None:
+            rows_all, base = np.concatenate([stream.held_rows, a]), stream.held_seq0
+        else:
+            rows_all, base = a, seq0
         runs = []
-        start = 0
-        while start < raw.shape[0]:
-            r = raw[start:].copy()
-            if ms:  # uint32 milliseconds wrap after 49.7 days
-                wraps = np.flatnonzero(np.diff(r, prepend=r[0]) < -(1 << 31))
-                for w in wraps.tolist():
-                    r[w:] += 1 << 32
-                stream.counters.wraps += len(wraps)
-                r += stream.wrap_offset
-            scale_us = 1000 if ms else 1
-            prev = stream.last_raw if stream.last_raw is not None else r[0] - 1
-            running = np.maximum.accumulate(np.concatenate([[prev], r]))[:-1]
-            reboot = np.flatnonzero((running - r) * scale_us > REBOOT_STEP_US)
-            stop = int(reboot[0]) if reboot.size else r.shape[0]
-            seg, run = r[:stop], running[:stop]
-            keep = seg > run
-            stream.counters.duplicates += int(np.count_nonzero(seg == run))
-            stream.counters.backward += int(np.count_nonzero(seg < run))
-            idx = np.flatnonzero(keep) + start
-            if idx.size:
-                stream.last_raw = int(seg[keep][-1])
-                runs.append((stream.epoch, idx, seg[keep] * (scale_us * 1e-6)))
-            if not reboot.size:
-                break
-            stream.counters.reboots += 1
-            stream.epoch += 1
-            stream.last_raw = None
-            stream.wrap_offset = 0
-            start += stop
+        for epoch, seqs, u in releases:
+            k = seqs - base
+            if k.shape[0] and k[-1] - k[0] == k.shape[0] - 1 and (np.diff(k) == 1).all():
+                rows = rows_all[int(k[0]):int(k[-1]) + 1]  # in order: a view
+            else:
+                rows = rows_all[k]
+            runs.append((epoch, rows, u * (scale_us * 1e-6)))
+        oldest = stream.clock.oldest_held()
+        stream.held_rows = None if oldest is None else rows_all[oldest - base:].copy()
+        stream.held_seq0 = oldest if oldest is not None else stream.next_seq
+        return runs
+
+    def _flush_clock(self, stream: _Stream) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """End of input: the rows the clock still holds, in order."""
+        if stream.clock is None or stream.held_rows is None:
+            return []
+        runs = [(epoch, stream.held_rows[seqs - stream.held_seq0], u * (stream.clock.scale_us * 1e-6))
+                for epoch, seqs, u in stream.clock.flush()]
+        stream.held_rows = None
         return runs
 
     def _ingest(self, stream: _Stream, a: np.ndarray) -> list[tuple[StreamKey, int, ImuBatch]]:
@@ -235,9 +227,11 @@ class ImuIngest:
             if n_stale:
                 stream.counters.stale += n_stale
                 a = a[~stale]
+        return self._take_runs(stream, self._clock(stream, a))
+
+    def _take_runs(self, stream: _Stream, runs) -> list[tuple[StreamKey, int, ImuBatch]]:
         out = []
-        for epoch, idx, t_s in self._clock(stream, a):
-            rows = a if idx.shape[0] == a.shape[0] else a[idx]
+        for epoch, rows, t_s in runs:
             if epoch != stream.cal_epoch:  # a reboot: this boot's offsets are still to be read
                 boot_pos = int(rows["_pos"][0])
                 if not stream.released:  # the old boot's samples: only the old boot's offsets

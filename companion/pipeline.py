@@ -25,12 +25,15 @@ from companion.fix import Fix
 from companion.nav.alignment import LATITUDE_METHODS
 from companion.nav.longitude import LONGITUDE_METHODS
 from companion.nav.solution import Landmark
-from companion.segment import SegmentStats
-from companion.stationarity import DetectorConfig, StationarityDetector, Transition
+from companion.segment import SegmentStats, SegmentSummary, outage_statistic
+from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
 
 RATE_SAMPLES = 17  # the sample period is the median of the first 16 intervals of a run
 SCALAR_BATCH_MAX = 48  # batches up to this size take the per-sample path (no numpy overhead)
 LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks of this size
+# An outage the rest survives: the chance that the means before and after, at rest, disagree by
+# chance and end it anyway (per outage; a false alarm only starts a new rest).
+OUTAGE_FALSE_ALARM = 1e-3
 
 
 def sorted_median(values: np.ndarray) -> float:
@@ -145,7 +148,8 @@ class PipelineSettings:
         5.0, "IMU time between refined fixes while still at rest, s (inf: only first and final)")
     min_rate_hz: float = _setting(10.0, "slower IMU streams never give a valid fix, Hz")
     max_gap_periods: float = _setting(
-        5.0, "a clock step longer than this many sample periods ends the rest (and the run)")
+        5.0, "a clock step longer than this many sample periods is a gap (lost samples): bridged "
+             "as long as detector_max_outage_s allows")
     edge_trim_s: float = _setting(
         1.0, "first and last seconds of each rest that are not used (detection delay), s")
     taper_s: float = _setting(1.0, "cosine edge of the Tukey window of the segment means, s")
@@ -167,6 +171,9 @@ class PipelineSettings:
         0.5, "gyro block means (detector_block_s) scattering more than this rms are motion, deg/s")
     detector_max_jitter_m_s2: float = _setting(
         0.3, "specific-force block means scattering more than this rms are motion, m/s^2")
+    detector_max_outage_s: float = _setting(
+        120.0, "the stream may stop this long at rest and the rest go on, if the means before and "
+               "after agree (gaps under detector_settle_s need no test), s")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "landmarks", tuple(self.landmarks))
@@ -188,6 +195,7 @@ class PipelineSettings:
         positive = ("max_sigma_m", "update_interval_s", "min_rate_hz", "max_gap_periods",
                     "batch_block_s", "detector_window_s", "detector_block_s",
                     "detector_settle_s", "detector_reference_s", "detector_max_rate_deg_s",
+                    "detector_max_outage_s",
                     "detector_max_jitter_deg_s", "detector_max_jitter_m_s2")
         for name in positive:
             v = getattr(self, name)
@@ -270,8 +278,11 @@ class PipelineCounters:
     samples_skipped: int = 0  # dropped while measuring the sample rate (a gap inside)
     samples_forced_motion: int = 0  # saturated int16 or beyond the clip limits: motion
     samples_used: int = 0  # entered a segment's statistics
-    clock_gaps: int = 0
+    clock_gaps: int = 0  # gaps that ended the run: too long, or while not at rest
     clock_resets: int = 0  # the clock went backwards (autopilot reboot, log splice)
+    gaps_bridged: int = 0  # lost samples (shorter than detector_settle_s) bridged
+    outages_bridged: int = 0  # longer stops at rest, bridged: the means before and after agree
+    outages_ended_rest: int = 0  # stops after which the vehicle may have moved: a new rest
     segments: int = 0
     fixes: int = 0
     motion_events: int = 0
@@ -336,6 +347,29 @@ class _Rows:
                 self._advance(c, k)
                 k = 0
 
+    def peek(self, skip: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rows skip .. skip + k - 1 (counted from the oldest held) as arrays; nothing removed."""
+        parts = []
+        for c in self._chunks:
+            avail = self._avail(c)
+            if skip >= avail:
+                skip -= avail
+                continue
+            take = min(k, avail - skip)
+            if c[0] == "a":
+                lo = c[4] + skip
+                parts.append((c[1][lo:lo + take], c[2][lo:lo + take], c[3][lo:lo + take]))
+            else:
+                a = np.array(c[1][c[2] + skip:c[2] + skip + take], dtype=np.float64).reshape(-1, 7)
+                parts.append((a[:, 0], a[:, 1:4], a[:, 4:7]))
+            k -= take
+            skip = 0
+            if not k:
+                break
+        if not parts:
+            return np.empty(0), np.empty((0, 3)), np.empty((0, 3))
+        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+
     def pop(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The k oldest rows as (t (k,), w (k, 3), f (k, 3)) arrays, removed from the queue."""
         k = min(k, self.size)
@@ -381,8 +415,8 @@ class _Rows:
 
 
 class _Segment:
-    __slots__ = ("armed", "armed_t", "base_thr", "fifo", "first_used", "fixes", "last_t", "n_rest",
-                 "next_thr", "onset_t", "stats", "transferred")
+    __slots__ = ("armed", "armed_t", "base_thr", "check", "fifo", "first_used", "fixes", "last_t",
+                 "n_rest", "next_thr", "onset_t", "stats", "transferred")
 
     def __init__(self, stats: SegmentStats, first_used: int, onset_t: float):
         self.stats = stats
@@ -397,6 +431,22 @@ class _Segment:
         self.fixes = 0
         self.onset_t = onset_t
         self.last_t = math.nan  # newest row seen in this rest
+        self.check: _OutageCheck | None = None  # an outage whose test is pending
+
+
+class _OutageCheck:
+    """An outage inside a rest, until the samples after it are in (Pipeline._gap)."""
+
+    __slots__ = ("armed", "first", "pre", "state", "t_end_s", "t_start_s")
+
+    def __init__(self, first: int, t_start_s: float, t_end_s: float, pre: SegmentSummary | None,
+                 state: str):
+        self.first = first  # rest index of the first row after the outage
+        self.t_start_s = t_start_s  # last sample before it, first after it
+        self.t_end_s = t_end_s
+        self.pre = pre  # the segment's statistics before it (None: too short to test against)
+        self.state = state  # the pipeline state before it, restored when the test passes
+        self.armed = False
 
 
 class _Run:
@@ -421,6 +471,9 @@ class _Run:
         self.hold = cfg.settle_blocks * cfg.block_len + 2 * cfg.half_window + 1
         self.taper = round(s.taper_s * rate_hz)
         self.block = max(4, round(s.batch_block_s * rate_hz))
+        # outage test: detector_settle_s of samples after it, chi-square(6) at OUTAGE_FALSE_ALARM
+        self.check_rows = max(8, round(s.detector_settle_s * rate_hz))
+        self.outage_threshold = chi2_isf(OUTAGE_FALSE_ALARM, 6)
         self.n = 0  # rows given to the detector
         self.recent = _Rows()
         self.seg: _Segment | None = None
@@ -533,6 +586,7 @@ class Pipeline:
                 keep = ~dup
                 t, w, f = t[keep], w[keep], f[keep]
         n, p = t.shape[0], 0
+        bridged = False  # the step before row p was a gap, already bridged
         while p < n:
             run = self._run
             if run is None:
@@ -541,12 +595,18 @@ class Pipeline:
             prev = np.concatenate(([self._t_last], t[p:n - 1]))
             dt = t[p:n] - prev
             brk = (dt < 0.0) | (dt > run.gap_limit_s)
+            brk[0] &= not bridged
             j = p + int(np.argmax(brk)) if brk.any() else n
+            limit = self._check_rows_left(run)  # a pending outage test decides on its window
+            if limit is not None and p + limit < j:
+                j = p + limit
+            bridged = False
             if j > p:
                 self._rows(run, t, w, f, p, j, events)
                 self._t_last = float(t[j - 1])
-            if j < n:
-                self._break(float(t[j]), bool(dt[j - p] < 0.0), events)
+            self._check_outage(run, events)
+            if j < n and brk[j - p]:
+                bridged = self._gap(run, float(t[j]), bool(dt[j - p] < 0.0), events)
             p = j
 
     def _one(self, t, w, f, i: int, ti: float, wi, fi, events) -> None:
@@ -564,8 +624,7 @@ class Pipeline:
         run = self._run
         if run is not None:
             dt = ti - last
-            if dt < 0.0 or dt > run.gap_limit_s:
-                self._break(ti, dt < 0.0, events)
+            if (dt < 0.0 or dt > run.gap_limit_s) and not self._gap(run, ti, dt < 0.0, events):
                 run = None
         if run is None:
             self._pre_push(t, w, f, i, i + 1, events)
@@ -582,7 +641,7 @@ class Pipeline:
                 rec.push_row(row)
                 if rec.size > 2 * run.hold + 64:
                     rec.drop(rec.size - run.hold)
-            elif idx >= seg.first_used and seg.n_rest:  # the common case, inline
+            elif idx >= seg.first_used and seg.n_rest and seg.check is None:  # the common case
                 seg.fifo.push_row(row)
                 nr = seg.n_rest = seg.n_rest + 1
                 seg.last_t = ti
@@ -594,8 +653,75 @@ class Pipeline:
                     self._transfer(seg, seg.n_rest - run.trim)
             else:
                 self._rest_rows(run, t, w, f, i, i + 1, idx, events)
+                self._check_outage(run, events)
             return
         self._transition(run, tr, ti, idx, lambda q: q.push_row(row), events)
+        self._check_outage(run, events)
+
+    def _gap(self, run: _Run, t_next: float, backwards: bool, events) -> bool:
+        """The clock stepped back, or forward by more than max_gap_periods, before t_next:
+        bridge it (True) or end the run (False).
+
+        Lost samples change nothing the detector or the statistics compute, so a gap shorter
+        than detector_settle_s is bridged at once: motion that started in it is still there
+        afterwards. A longer outage is bridged at rest only, up to detector_max_outage_s, and
+        the rest goes on only if the first detector_settle_s after it agree with the rest before
+        (segment.outage_statistic) and no arming was reported meanwhile.
+        """
+        s = self.settings
+        dt = t_next - self._t_last
+        seg = run.seg
+        if backwards or dt > s.detector_max_outage_s or (dt > s.detector_settle_s and seg is None):
+            self._break(t_next, backwards, events)
+            return False
+        if dt <= s.detector_settle_s:
+            self._counters.gaps_bridged += 1
+            return True
+        if seg.check is not None:  # an outage inside the window of the last: decide on both
+            seg.check.t_end_s = t_next
+            return True
+        self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
+        pre = seg.stats.summary() if seg.stats.n >= run.check_rows else None
+        seg.check = _OutageCheck(seg.n_rest, self._t_last, t_next, pre, self._state)
+        self._set_state("checking", t_next, events)
+        return True
+
+    def note_armed(self) -> None:
+        """The autopilot reported itself armed: a pending outage test fails (it may have moved)."""
+        run = self._run
+        if run is not None and run.seg is not None and run.seg.check is not None:
+            run.seg.check.armed = True
+
+    def _check_rows_left(self, run: _Run) -> int | None:
+        seg = run.seg
+        if seg is None or seg.check is None:
+            return None
+        return max(0, run.check_rows - (seg.n_rest - seg.check.first))
+
+    def _check_outage(self, run: _Run, events) -> None:
+        """Decide a pending outage test once its window of samples after the outage is in."""
+        seg = run.seg
+        if seg is None or seg.check is None or self._check_rows_left(run):
+            return
+        check = seg.check
+        seg.check = None
+        stat = math.inf
+        if check.pre is not None and not check.armed:
+            skip = check.first - seg.transferred
+            _, ww, ff = seg.fifo.peek(skip, run.check_rows)
+            stat = outage_statistic(check.pre, ww, ff)
+        if stat <= run.outage_threshold:
+            self._counters.outages_bridged += 1
+            self._set_state(check.state, check.t_end_s, events)
+            self._settle_rows(run, seg, events)
+            return
+        # the vehicle may have moved: the rest ended when the stream stopped
+        self._counters.outages_ended_rest += 1
+        seg.n_rest = check.first
+        self._close(run, "outage", check.t_start_s, events)
+        run.detector.restart()
+        run.recent = _Rows(first=run.n)
+        self._set_state("moving", check.t_end_s, events)
 
     def _break(self, t_next: float, backwards: bool, events) -> None:
         """A gap or a backwards clock before the sample at t_next: the run ends."""
@@ -743,6 +869,13 @@ class Pipeline:
                 k = int(np.searchsorted(t[lo:hi], seg.next_thr, side="left"))
                 if k < hi - lo:
                     seg.armed, seg.armed_t = first_rest + k, float(t[lo + k])
+        self._settle_rows(run, seg, events)
+
+    def _settle_rows(self, run: _Run, seg: _Segment, events) -> None:
+        """Fixes that are due, and rows older than the trim handed to the statistics; both wait
+        while an outage test is pending (the rows after the outage are not yet known good)."""
+        if seg.check is not None:
+            return
         trim = run.trim
         while seg.armed is not None and seg.armed + trim + 1 <= seg.n_rest:
             self._fire(run, seg, events)
@@ -795,6 +928,9 @@ class Pipeline:
     def _close(self, run: _Run, cause: str, end_t: float, events) -> None:
         seg = run.seg
         run.seg = None
+        if seg.check is not None:  # ended before its outage test: nothing after the outage counts
+            seg.n_rest = seg.check.first
+            end_t = min(end_t, seg.check.t_start_s)
         self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
         stats = seg.stats
         if stats.n >= 2 and stats.t_last_s - stats.t_first_s >= self.settings.min_rest_s:

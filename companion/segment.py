@@ -278,3 +278,35 @@ class SegmentStats:
             noise_model=model,
             variance_factor=factor,
         )
+
+
+def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray) -> float:
+    """Did the vehicle move while the stream was silent? The means after an outage against the
+    rest before it: chi-square with 6 degrees of freedom when it did not.
+
+    After: a Hann-weighted mean of the n samples (vibration leaks in as 1/f^3, not 1/f), whose
+    covariance is S_eff sum(h^2) / sum(h)^2 for the per-sample long-run covariance S_eff of the
+    rest (its batch means, cov / variance_factor: module docstring). Before: the segment's
+    tapered mean with its own covariance. Independent, so the difference has the sum of both.
+    Gyro and specific force are tested apart (their cross-covariance is not kept) and added.
+    """
+    w = np.asarray(omega_b_rad_s, dtype=np.float64)
+    f = np.asarray(f_b_m_s2, dtype=np.float64)
+    n = w.shape[0]
+    if n < 2:
+        return math.inf
+    h = hann(n)
+    h_factor = float((h * h).sum() / h.sum() ** 2)
+    stat = 0.0
+    for before, cov, after in ((pre.omega_b_rad_s, pre.cov_omega_rad2_s2, w),
+                               (pre.f_b_m_s2, pre.cov_f_m2_s4, f)):
+        mean = h @ after / h.sum()
+        v = cov * (1.0 + h_factor / pre.variance_factor)
+        # the float32 resolution of the readings bounds the noise from below (noiseless inputs)
+        v = v + np.diag((np.abs(before) * 2.0**-24) ** 2 + 1e-30)
+        d = mean - before
+        try:
+            stat += float(d @ np.linalg.solve(v, d))
+        except np.linalg.LinAlgError:
+            return math.inf
+    return stat if math.isfinite(stat) else math.inf

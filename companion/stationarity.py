@@ -942,6 +942,11 @@ class StationarityDetector:
 
     # ------------------------------------------------------------------ shared decisions
 
+    def restart(self) -> None:
+        """Forget the rest: acquire it afresh from the next blocks (the vehicle may have moved
+        while the stream was silent)."""
+        self._enter_motion()
+
     def _enter_motion(self) -> None:
         self.state = "moving"
         self._acq.clear()

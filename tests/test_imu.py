@@ -41,7 +41,7 @@ def test_int16_units_and_float_units():
             "HIGHRES_IMU": rows("HIGHRES_IMU", 5, dt=10_000, xgyro=1e-4, zacc=-9.8),
         }
     )
-    got = collect(out)
+    got = collect(out + ing.finish())  # finish: the reorder window's last samples
     s2 = got["SCALED_IMU2 from system 1/1"]
     assert s2.omega_b_rad_s[0, 0] == pytest.approx(3e-3) and s2.f_b_m_s2[0, 2] == pytest.approx(-9.80665)
     assert s2.gyro_lsb_rad_s == 1e-3 and s2.t_s[1] - s2.t_s[0] == pytest.approx(0.01)
@@ -60,31 +60,54 @@ def test_streams_are_never_mixed_and_other_systems_ignored():
             rows("HIGHRES_IMU", 4, dt=10_000, sysid=7),
         ]
     )
-    out = ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0), "HIGHRES_IMU": a})
+    out = ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0), "HIGHRES_IMU": a}) + ing.finish()
     labels = sorted(collect(out))
     assert labels == ["HIGHRES_IMU from system 1/1", "HIGHRES_IMU id 1 from system 1/1"]
     assert all(len(b) == 4 for _, _, b in out)
 
 
-def test_clock_duplicates_backward_wrap_and_reboot():
+def test_clock_duplicates_reordering_wrap_and_reboot():
     ing = ImuIngest()
     ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0)})
-    t = np.array([100, 110, 110, 105, 120, 2**32 - 20, 2**32 - 10, 0, 10], dtype=np.int64)
+    t = np.array([100, 110, 110, 105, 120, 130, 2**32 - 20, 2**32 - 10, 0, 10, 20], dtype=np.int64)
     a = rows("SCALED_IMU", t.size)
     a["time_boot_ms"] = t % 2**32
-    out = ing.feed({"SCALED_IMU": a})
-    (batch,) = [b for _, _, b in out]
+    out = ing.feed({"SCALED_IMU": a}) + ing.finish()
+    t_s = np.concatenate([b.t_s for _, _, b in out])
     c = next(iter(ing.streams.values())).counters
-    assert c.duplicates == 1 and c.backward == 1
-    # the jump 120 ms -> 49.7 days is kept as a (huge) gap; the uint32 wrap after it is unwrapped
-    assert c.wraps == 1
-    assert np.all(np.diff(batch.t_s) > 0)
-    assert batch.t_s[-1] == pytest.approx((2**32 + 10) / 1e3)
-    # a backward step of more than 2 s is a reboot: a new epoch starts
-    later = rows("SCALED_IMU", 3, t0=500)
-    out = ing.feed({"SCALED_IMU": later})
-    assert {epoch for _, epoch, _ in out} == {1}
+    # the repeat is dropped, the late 105 ms is put back in order
+    assert c.duplicates == 1 and c.reordered == 1 and c.backward == 0
+    # the jump 130 ms -> 49.7 days is sustained by 5 samples: a gap; the uint32 wrap inside it
+    # is unwrapped
+    assert c.jumps == 1 and c.wraps == 1 and c.outliers == 0
+    assert np.all(np.diff(t_s) > 0) and t_s.shape[0] == 10
+    assert t_s[:5] == pytest.approx([0.1, 0.105, 0.11, 0.12, 0.13])
+    assert t_s[-1] == pytest.approx((2**32 + 20) / 1e3)
+    # a sustained clock far behind is a reboot: a new epoch starts
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0), "SCALED_IMU": rows("SCALED_IMU", 10, t0=60_000)})
+    later = rows("SCALED_IMU", 6, t0=500)
+    out = ing.feed({"SCALED_IMU": later}) + ing.finish()
+    # the old boot's reorder window first, then the whole new boot
+    assert [epoch for _, epoch, _ in out] == sorted(epoch for _, epoch, _ in out)
+    assert {e: sum(len(b) for _, ep, b in out if ep == e) for e in (0, 1)} == {0: 4, 1: 6}
     assert next(iter(ing.streams.values())).counters.reboots == 1
+
+
+def test_a_lone_wild_stamp_is_an_outlier_not_a_reboot():
+    ing = ImuIngest()
+    ing.feed({"PARAM_VALUE": params(INS_GYR_CAL=0.0)})
+    a = rows("HIGHRES_IMU", 400, t0=50_000_000, dt=5_000)
+    good = a["time_usec"].copy()
+    a["time_usec"][[100, 200, 300]] = [good[100] + 10_000_000, 0, 2**64 - 1]
+    out = ing.feed({"HIGHRES_IMU": a}) + ing.finish()
+    assert {epoch for _, epoch, _ in out} == {0}
+    t_s = np.concatenate([b.t_s for _, _, b in out])
+    keep = np.ones(400, bool)
+    keep[[100, 200, 300]] = False
+    np.testing.assert_allclose(t_s, good[keep] * 1e-6, rtol=0, atol=1e-9)
+    c = next(iter(ing.streams.values())).counters
+    assert c.outliers == 3 and c.reboots == 0 and c.jumps == 0
 
 
 def test_boot_gyro_offsets_are_added_back_once_known():
@@ -117,7 +140,9 @@ def test_after_a_reboot_only_that_boots_offsets_are_added_back():
     np.testing.assert_allclose(out[0][2].omega_b_rad_s[0], [5e-5, -2e-5, 1e-5], rtol=1e-6)
     # The autopilot reboots (its clock restarts) and calibrates again: the old offsets are stale.
     out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 1000, t0=1_000_000, dt=10_000, pos0=50_000)})
-    assert out == []  # held: this boot's offsets are not known yet
+    # only the old boot's last samples (its reorder window) come out: this boot's offsets are
+    # not known yet
+    assert [(epoch, len(b)) for _, epoch, b in out] == [(0, 4)]
     second = {names[0]: -3e-5, names[1]: 4e-5, names[2]: 2e-5}
     out = ing.feed({"PARAM_VALUE": params(pos=200_000, **second)})
     ((_, epoch, batch),) = out
@@ -128,8 +153,9 @@ def test_after_a_reboot_only_that_boots_offsets_are_added_back():
     ing.feed({"PARAM_VALUE": params(pos=0, INS_GYR_CAL=1.0, **first)})
     ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 100, t0=60_000_000, dt=10_000, pos0=1_000)})
     out = ing.feed({"HIGHRES_IMU": rows("HIGHRES_IMU", 4000, t0=1_000_000, dt=10_000, pos0=50_000)})
-    assert out and all(b.omega_b_rad_s[0, 0] == 0.0 for _, _, b in out)
-    assert "cannot be undone" in out[0][2].calibration_note
+    new_boot = [b for _, epoch, b in out if epoch == 1]
+    assert new_boot and all(b.omega_b_rad_s[0, 0] == 0.0 for b in new_boot)
+    assert "cannot be undone" in new_boot[0].calibration_note
 
 
 @pytest.mark.parametrize("old_boot_params", [False, True])

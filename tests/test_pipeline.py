@@ -232,7 +232,7 @@ def rest_stream(rate=100.0, duration_s=60.0, seed=0, t0=100.0):
     return t, w, f
 
 
-def test_nan_samples_are_dropped_and_a_nan_span_ends_the_rest():
+def test_nan_samples_are_dropped_and_a_nan_span_is_an_outage():
     t, w, f = rest_stream()
     w[1000, 1] = np.nan  # one bad sample: dropped, the rest goes on
     f[2000, 2] = np.inf
@@ -240,10 +240,16 @@ def test_nan_samples_are_dropped_and_a_nan_span_ends_the_rest():
     p, events = run(cfg, t, w, f)
     assert p.counters.samples_nonfinite == 2
     assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
-    w[3000:3100] = np.nan  # a second of garbage: the rest cannot be assumed across it
+    w[3000:3100] = np.nan  # a second of garbage: an outage, the same rest on both sides
     p, events = run(cfg, t, w, f)
-    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "end of log"]
-    assert p.counters.samples_nonfinite == 102 and p.counters.clock_gaps == 1
+    assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
+    assert p.counters.samples_nonfinite == 102 and p.counters.outages_bridged == 1
+    # after it the vehicle stands tilted by 0.006 deg: too little for the motion tests (7 sigma
+    # of a 0.1 s mean), plain in the outage test's (4.7 sigma of a 1 s mean)
+    f[3100:] += [1e-3, 0.0, 0.0]
+    p, events = run(cfg, t, w, f)
+    assert [e.cause for e in of(events, SegmentEnded)] == ["outage", "end of log"]
+    assert p.counters.outages_ended_rest == 1
     first = of(events, SegmentEnded)[0]
     assert first.rest_end_t_s == t[2999]
     assert [e.final for e in of(events, FixUpdate)][:2] == [False, True]  # its final fix
@@ -259,19 +265,28 @@ def test_huge_finite_samples_are_not_taken_for_non_finite():
     assert p.counters.samples_forced_motion >= 1  # the huge one is beyond the clip limits
 
 
-def test_clock_gap_and_backwards_clock_end_the_rest():
+def test_outages_are_bridged_at_rest_up_to_max_outage_and_a_backwards_clock_ends_the_rest():
     t, w, f = rest_stream()
     t = t.copy()
-    t[3000:] += 2.0  # 2 s without samples
+    t[3000:] += 2.0  # 2 s without samples: an outage the rest survives
+    t[5000:] += 0.1  # and 10 lost samples: a gap
     cfg = PipelineSettings(min_rest_s=10.0, **NAV)
     p, events = run(cfg, t, w, f)
-    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "end of log"]
-    assert ("waiting", t[3000]) in [(e.state, e.t_s) for e in of(events, StateChanged)]
+    assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
+    assert p.counters.outages_bridged == 1 and p.counters.gaps_bridged == 1
+    states = [(e.state, e.t_s) for e in of(events, StateChanged)]
+    assert ("checking", t[3000]) in states and states[-2][0] == "fixed"
+    assert of(events, SegmentEnded)[0].samples_used == pytest.approx(t.shape[0] - 200, abs=300)
     t2 = t.copy()
     t2[4000:] -= 30.0  # the autopilot rebooted: its clock restarted
     p, events = run(cfg, t2, w, f)
-    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "clock reset", "end of log"]
-    assert p.counters.clock_resets == 1 and p.counters.clock_gaps == 1
+    assert [e.cause for e in of(events, SegmentEnded)] == ["clock reset", "end of log"]
+    assert p.counters.clock_resets == 1
+    t3 = t.copy()
+    t3[4000:] += cfg.detector_max_outage_s  # longer than the rest may be assumed
+    p, events = run(cfg, t3, w, f)
+    assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "end of log"]
+    assert p.counters.clock_gaps == 1
 
 
 def test_repeated_time_stamps_are_dropped():
