@@ -1,6 +1,8 @@
 """Command line of sitl_replay: `sitl-replay simulate` writes a simulated tlog and its truth JSON.
 
 `sitl-replay stream` is a slot filled by sitl_replay.emulator (see _stream_parser below).
+`sitl-replay degrade` damages a tlog (sitl_replay.degrade); `sitl-replay relay` is a lossy UDP relay
+on loopback (sitl_replay.relay).
 
 The bundled sample (sitl_replay/data/sample_nav.tlog, sample_nav.truth.json, configs/sample.toml)
 is regenerated, byte for byte, from the repository root by SAMPLE_COMMAND:
@@ -14,9 +16,13 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import math
 import os
+import signal
 import sys
+import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -226,11 +232,121 @@ def _run_stream(argv: Sequence[str]) -> int:
     return int(emulator.main(list(argv)))
 
 
+def _fault_options(p: argparse.ArgumentParser, repeat: float | None) -> None:
+    """Options degrade and relay share."""
+    p.add_argument("--repeat", type=float, default=repeat, metavar="F", help="probability of sending twice")
+    p.add_argument("--burst-loss", type=float, metavar="F", help="Gilbert-Elliott loss: mean lost share")
+    p.add_argument("--burst-len", type=float, metavar="N", help="Gilbert-Elliott loss: mean burst length")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same result)")
+
+
+def _bursty(args: argparse.Namespace) -> tuple[float, float] | None:
+    if (args.burst_loss is None) != (args.burst_len is None):
+        raise ValueError("--burst-loss and --burst-len go together")
+    return None if args.burst_loss is None else (args.burst_loss, args.burst_len)
+
+
+def _degrade_parser(sub) -> None:
+    p = sub.add_parser(
+        "degrade",
+        help="damage a tlog as a lossy link would (loss, repeats, swaps, bit flips, wild IMU stamps)",
+        description="Apply seeded link faults to IN.tlog and write OUT.tlog; print a one-line JSON report. "
+        "Drops, repeats, swaps and wild stamps touch IMU frames only; flips hit any byte.",
+        epilog="Steps run in this order: outage, burst loss, drop, repeat, swap, wild, flip.",
+    )
+    p.add_argument("input", metavar="IN.tlog")
+    p.add_argument("output", metavar="OUT.tlog")
+    p.add_argument("--drop", type=float, metavar="F", help="drop each IMU frame with probability F")
+    p.add_argument(
+        "--outage",
+        type=float,
+        nargs=2,
+        metavar=("START_S", "DURATION_S"),
+        help="drop IMU frames stamped in [first stamp + START_S, + DURATION_S) (tlog time)",
+    )
+    p.add_argument("--swap", type=float, metavar="F", help="probability that neighbouring IMU frames swap")
+    p.add_argument("--flip", type=float, metavar="F", help="flip one bit in this share of the file's bytes")
+    p.add_argument("--wild", type=int, metavar="N", help="re-stamp N IMU frames' own time wildly (valid CRC)")
+    _fault_options(p, None)
+    p.set_defaults(func=_run_degrade)
+
+
+def _run_degrade(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sitl_replay.degrade import degrade
+
+    spec: list[tuple[str, dict]] = []
+    if args.outage is not None:
+        spec.append(("drop_outage", {"start_s": args.outage[0], "duration_s": args.outage[1]}))
+    bursty = _bursty(args)
+    if bursty is not None:
+        spec.append(("drop_bursty", {"mean_loss": bursty[0], "mean_burst": bursty[1]}))
+    for option, step in (("drop", "drop_random"), ("repeat", "repeat_frames"), ("swap", "swap_adjacent")):
+        if getattr(args, option) is not None:
+            spec.append((step, {"fraction": getattr(args, option)}))
+    if args.wild is not None:
+        spec.append(("restamp_wild", {"count_or_fraction": args.wild}))
+    if args.flip is not None:
+        spec.append(("flip_bytes", {"fraction": args.flip}))
+    data = Path(args.input).read_bytes()
+    out, report = degrade(data, spec, args.seed)
+    Path(args.output).write_bytes(out)
+    print(json.dumps(report, separators=(",", ":")))
+    return 0
+
+
+def _relay_parser(sub) -> None:
+    p = sub.add_parser(
+        "relay",
+        help="lossy UDP relay on 127.0.0.1 between a vehicle side and a service, both directions",
+        description="Forward datagrams from 127.0.0.1:LISTEN to 127.0.0.1:FORWARD and the replies back "
+        "to the last sender, with seeded faults; on SIGINT/SIGTERM or after --duration print the "
+        "counters per direction as one JSON line.",
+    )
+    p.add_argument("--listen", type=int, required=True, metavar="PORT", help="vehicle-side port to bind")
+    p.add_argument("--forward", type=int, required=True, metavar="PORT", help="service port to send to")
+    p.add_argument("--drop", type=float, default=0.03, metavar="F", help="loss probability per datagram")
+    p.add_argument("--delay", type=float, default=0.01, metavar="F", help="held to go after the next one")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: on a signal)")
+    _fault_options(p, 0.01)
+    p.set_defaults(func=_run_relay)
+
+
+def _run_relay(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    from sitl_replay.relay import LossyRelay
+
+    stop = threading.Event()
+    relay = LossyRelay(
+        ("127.0.0.1", args.listen),
+        ("127.0.0.1", args.forward),
+        drop=args.drop,
+        repeat=args.repeat,
+        delay=args.delay,
+        seed=args.seed,
+        bursty=_bursty(args),
+    )
+    handled = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in handled}
+    try:
+        with relay:
+            host, port = relay.listen_address
+            print(f"relay {host}:{port} <-> 127.0.0.1:{args.forward}", file=sys.stderr, flush=True)
+            end_s = math.inf if args.duration is None else time.monotonic() + args.duration
+            while not stop.is_set() and time.monotonic() < end_s:
+                stop.wait(min(0.1, max(0.0, end_s - time.monotonic())))
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print(json.dumps(relay.counters(), separators=(",", ":")), flush=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _simulate_parser(sub)
     _stream_parser(sub)
+    _degrade_parser(sub)
+    _relay_parser(sub)
     return parser
 
 
