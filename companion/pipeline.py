@@ -22,10 +22,11 @@ import numpy as np
 
 from companion.estimate import StreamFacts, estimate_fix
 from companion.fix import Fix
+from companion.gapfill import GapFiller
 from companion.nav.alignment import LATITUDE_METHODS
 from companion.nav.longitude import LONGITUDE_METHODS
 from companion.nav.solution import Landmark
-from companion.segment import SegmentStats, SegmentSummary, outage_statistic
+from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
 
 RATE_SAMPLES = 17  # the sample period is the median of the first 16 intervals of a run
@@ -277,6 +278,7 @@ class PipelineCounters:
     samples_duplicate_time: int = 0  # same time stamp as the previous sample: dropped
     samples_skipped: int = 0  # dropped while measuring the sample rate (a gap inside)
     samples_forced_motion: int = 0  # saturated int16 or beyond the clip limits: motion
+    samples_filled: int = 0  # lost samples filled for the detector (companion.gapfill)
     samples_used: int = 0  # entered a segment's statistics
     clock_gaps: int = 0  # gaps that ended the run: too long, or while not at rest
     clock_resets: int = 0  # the clock went backwards (autopilot reboot, log splice)
@@ -287,6 +289,13 @@ class PipelineCounters:
     fixes: int = 0
     motion_events: int = 0
 
+    def plus(self, other: PipelineCounters | None) -> PipelineCounters:
+        """These counts and another pipeline's (of the same stream, an earlier boot) added."""
+        if other is None:
+            return dataclasses.replace(self)
+        return PipelineCounters(*(getattr(self, f.name) + getattr(other, f.name)
+                                  for f in dataclasses.fields(self)))
+
 
 # ----------------------------------------------------------------------------- internals
 
@@ -296,7 +305,9 @@ class _Rows:
 
     The array path pushes slices by reference (no copy); the per-sample path appends plain
     tuples to an open list (no numpy call per sample). Chunks are mutable lists:
-    ["a", t, w, f, lo, hi] or ["r", rows, lo].
+    ["a", t, w, f, lo, hi, real] (real: None when every row arrived, else a bool array) or
+    ["r", rows, lo] with rows (t, wx, wy, wz, fx, fy, fz, 1.0 if it arrived else 0.0). Rows that
+    did not arrive are the gap filler's (companion.gapfill).
     """
 
     __slots__ = ("_chunks", "first", "size")
@@ -306,9 +317,9 @@ class _Rows:
         self.size = 0
         self.first = first  # index of the oldest row (run or rest index, as the owner counts)
 
-    def push(self, t, w, f, lo: int, hi: int) -> None:
+    def push(self, t, w, f, lo: int, hi: int, real=None) -> None:
         if hi > lo:
-            self._chunks.append(["a", t, w, f, lo, hi])
+            self._chunks.append(["a", t, w, f, lo, hi, real])
             self.size += hi - lo
 
     def push_row(self, row: tuple) -> None:
@@ -347,8 +358,33 @@ class _Rows:
                 self._advance(c, k)
                 k = 0
 
-    def peek(self, skip: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rows skip .. skip + k - 1 (counted from the oldest held) as arrays; nothing removed."""
+    @staticmethod
+    def _part(c, skip: int, take: int) -> tuple:
+        """(t, w, f, real) of rows skip .. skip + take - 1 of chunk c (real None: all arrived)."""
+        if c[0] == "a":
+            lo = c[4] + skip
+            real = c[6]
+            return (c[1][lo:lo + take], c[2][lo:lo + take], c[3][lo:lo + take],
+                    None if real is None else real[lo:lo + take])
+        a = np.array(c[1][c[2] + skip:c[2] + skip + take], dtype=np.float64).reshape(-1, 8)
+        real = a[:, 7] > 0.0
+        return a[:, 0], a[:, 1:4], a[:, 4:7], None if real.all() else real
+
+    @staticmethod
+    def _join(parts: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        if not parts:
+            return np.empty(0), np.empty((0, 3)), np.empty((0, 3)), None
+        if len(parts) == 1:
+            return parts[0]
+        t, w, f = (np.concatenate([p[i] for p in parts]) for i in range(3))
+        if all(p[3] is None for p in parts):
+            return t, w, f, None
+        real = np.concatenate([np.ones(p[0].shape[0], bool) if p[3] is None else p[3] for p in parts])
+        return t, w, f, real
+
+    def peek(self, skip: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """Rows skip .. skip + k - 1 (counted from the oldest held), as :meth:`pop` returns
+        them; nothing removed."""
         parts = []
         for c in self._chunks:
             avail = self._avail(c)
@@ -356,22 +392,16 @@ class _Rows:
                 skip -= avail
                 continue
             take = min(k, avail - skip)
-            if c[0] == "a":
-                lo = c[4] + skip
-                parts.append((c[1][lo:lo + take], c[2][lo:lo + take], c[3][lo:lo + take]))
-            else:
-                a = np.array(c[1][c[2] + skip:c[2] + skip + take], dtype=np.float64).reshape(-1, 7)
-                parts.append((a[:, 0], a[:, 1:4], a[:, 4:7]))
+            parts.append(self._part(c, skip, take))
             k -= take
             skip = 0
             if not k:
                 break
-        if not parts:
-            return np.empty(0), np.empty((0, 3)), np.empty((0, 3))
-        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+        return self._join(parts)
 
-    def pop(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The k oldest rows as (t (k,), w (k, 3), f (k, 3)) arrays, removed from the queue."""
+    def pop(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """The k oldest rows as (t (k,), w (k, 3), f (k, 3), real) arrays, removed from the
+        queue; real is None when every row arrived, else which did."""
         k = min(k, self.size)
         parts = []
         need = k
@@ -379,12 +409,7 @@ class _Rows:
             c = self._chunks[0]
             avail = self._avail(c)
             take = min(need, avail)
-            if c[0] == "a":
-                _, t, w, f, lo, _ = c
-                parts.append((t[lo:lo + take], w[lo:lo + take], f[lo:lo + take]))
-            else:
-                a = np.array(c[1][c[2]:c[2] + take], dtype=np.float64)
-                parts.append((a[:, 0], a[:, 1:4], a[:, 4:7]))
+            parts.append(self._part(c, 0, take))
             if take == avail:
                 self._chunks.popleft()
             else:
@@ -392,11 +417,7 @@ class _Rows:
             need -= take
         self.size -= k
         self.first += k
-        if not parts:
-            return np.empty(0), np.empty((0, 3)), np.empty((0, 3))
-        if len(parts) == 1:
-            return parts[0]
-        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+        return self._join(parts)
 
     def times(self) -> np.ndarray:
         parts = [c[1][c[4]:c[5]] if c[0] == "a" else np.array([r[0] for r in c[1][c[2]:]])
@@ -415,10 +436,10 @@ class _Rows:
 
 
 class _Segment:
-    __slots__ = ("armed", "armed_t", "base_thr", "check", "fifo", "first_used", "fixes", "last_t",
-                 "n_rest", "next_thr", "onset_t", "stats", "transferred")
+    __slots__ = ("armed", "armed_t", "base_thr", "breaks", "check", "fifo", "first_used", "fixes",
+                 "last_t", "n_rest", "next_thr", "onset_t", "stats", "transferred")
 
-    def __init__(self, stats: SegmentStats, first_used: int, onset_t: float):
+    def __init__(self, stats: PiecewiseStats, first_used: int, onset_t: float):
         self.stats = stats
         self.fifo = _Rows()
         self.first_used = first_used  # run index of the first row that may be used
@@ -432,6 +453,7 @@ class _Segment:
         self.onset_t = onset_t
         self.last_t = math.nan  # newest row seen in this rest
         self.check: _OutageCheck | None = None  # an outage whose test is pending
+        self.breaks: deque[int] = deque()  # rest indices where the stream stopped (gaps)
 
 
 class _OutageCheck:
@@ -457,7 +479,6 @@ class _Run:
         s = settings
         self.rate_hz = rate_hz
         self.period_s = 1.0 / rate_hz
-        self.gap_limit_s = s.max_gap_periods * self.period_s
         cfg = DetectorConfig.for_rate(
             rate_hz, window_s=s.detector_window_s, block_s=s.detector_block_s,
             settle_s=s.detector_settle_s, edge_trim_s=s.edge_trim_s,
@@ -474,9 +495,18 @@ class _Run:
         # outage test: detector_settle_s of samples after it, chi-square(6) at OUTAGE_FALSE_ALARM
         self.check_rows = max(8, round(s.detector_settle_s * rate_hz))
         self.outage_threshold = chi2_isf(OUTAGE_FALSE_ALARM, 6)
+        self.filler = GapFiller(self.period_s)
         self.n = 0  # rows given to the detector
         self.recent = _Rows()
         self.seg: _Segment | None = None
+
+
+def _rows_of(rows: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """GapFiller.push/flush rows as (t, x, real) arrays."""
+    if not rows:
+        return np.empty(0), np.empty((0, 6)), np.empty(0, bool)
+    return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+            np.array([r[2] for r in rows], dtype=bool))
 
 
 # ----------------------------------------------------------------------------- the pipeline
@@ -489,10 +519,12 @@ class Pipeline:
         self.settings = settings if settings is not None else PipelineSettings()
         self._counters = PipelineCounters()
         self._forced_done = 0  # forced-motion count of finished runs
+        self._filled_done = 0  # and their filled samples
         self._state = "waiting"
         self._stream: tuple[str, float, float] | None = None
         self._note = ""
-        self._t_last: float | None = None
+        self._t_last: float | None = None  # newest sample through the detector
+        self._t_in: float | None = None  # newest sample taken in (the gap filler may hold some)
         self._pre = _Rows()
         self._run: _Run | None = None
         self.last_fix: Fix | None = None
@@ -510,6 +542,7 @@ class Pipeline:
         if self._run is not None:
             forced += self._run.detector.forced_count
         c.samples_forced_motion = forced
+        c.samples_filled = self._filled_done + (self._run.filler.filled if self._run else 0)
         return c
 
     @property
@@ -558,9 +591,11 @@ class Pipeline:
         events: list[Event] = []
         run = self._run
         if run is not None:
+            self._merged(run, *_rows_of(run.filler.flush()), events)
             if run.seg is not None:
                 self._close(run, "end of log", run.seg.last_t, events)
             self._forced_done += run.detector.forced_count
+            self._filled_done += run.filler.filled
         self._run = None
         self._pre = _Rows()
         self._set_state("waiting", self._t_last if self._t_last is not None else math.nan, events)
@@ -577,63 +612,72 @@ class Pipeline:
             if not ok.all():
                 self._counters.samples_nonfinite += int(t.shape[0] - np.count_nonzero(ok))
                 t, w, f = t[ok], w[ok], f[ok]
-        if t.shape[0] > 1 or (t.shape[0] == 1 and self._t_last is not None):
-            prev = np.concatenate(([self._t_last if self._t_last is not None else -math.inf],
-                                   t[:-1]))
+        if t.shape[0] > 1 or (t.shape[0] == 1 and self._t_in is not None):
+            prev = np.concatenate(([self._t_in if self._t_in is not None else -math.inf], t[:-1]))
             dup = t == prev
             if dup.any():
                 self._counters.samples_duplicate_time += int(np.count_nonzero(dup))
                 keep = ~dup
                 t, w, f = t[keep], w[keep], f[keep]
         n, p = t.shape[0], 0
-        bridged = False  # the step before row p was a gap, already bridged
         while p < n:
             run = self._run
             if run is None:
                 p = self._pre_push(t, w, f, p, n, events)
                 continue
-            prev = np.concatenate(([self._t_last], t[p:n - 1]))
-            dt = t[p:n] - prev
-            brk = (dt < 0.0) | (dt > run.gap_limit_s)
-            brk[0] &= not bridged
-            j = p + int(np.argmax(brk)) if brk.any() else n
-            limit = self._check_rows_left(run)  # a pending outage test decides on its window
-            if limit is not None and p + limit < j:
-                j = p + limit
-            bridged = False
-            if j > p:
-                self._rows(run, t, w, f, p, j, events)
-                self._t_last = float(t[j - 1])
-            self._check_outage(run, events)
-            if j < n and brk[j - p]:
-                bridged = self._gap(run, float(t[j]), bool(dt[j - p] < 0.0), events)
-            p = j
+            x = np.empty((n - p, 6))
+            x[:, :3] = w[p:]
+            x[:, 3:] = f[p:]
+            tm, xm, real, taken, gap = run.filler.feed(t[p:], x)
+            self._merged(run, tm, xm, real, events)
+            p += taken
+            if gap is not None and self._gap(run, float(t[p]), gap < 0, events):
+                run.filler.resume()
+        if n:
+            self._t_in = float(t[-1])
 
     def _one(self, t, w, f, i: int, ti: float, wi, fi, events) -> None:
         """Sample i of a small batch (the live path); same effect as the array path."""
-        w0, w1, w2 = wi
-        f0, f1, f2 = fi
-        s = ti + w0 + w1 + w2 + f0 + f1 + f2
+        s = ti + wi[0] + wi[1] + wi[2] + fi[0] + fi[1] + fi[2]
         if s - s != 0.0:  # NaN or inf anywhere (inf - inf is NaN)
             self._counters.samples_nonfinite += 1
             return
-        last = self._t_last
-        if ti == last:
+        if ti == self._t_in:
             self._counters.samples_duplicate_time += 1
             return
+        self._t_in = ti
         run = self._run
-        if run is not None:
-            dt = ti - last
-            if (dt < 0.0 or dt > run.gap_limit_s) and not self._gap(run, ti, dt < 0.0, events):
-                run = None
         if run is None:
             self._pre_push(t, w, f, i, i + 1, events)
             return
+        x = wi + fi
+        filler = run.filler
+        if (not filler.pending_t and filler.t_last is not None and ti > filler.t_last
+                and not filler.missing_before(ti)):
+            filler.t_last = ti  # the usual case, inline: nothing lost, nothing held
+            filler.keep_row(x)
+            self._one_row(run, ti, x, True, events)
+            return
+        rows, gap = filler.push(ti, np.array(x))
+        for r in rows:
+            self._one_row(run, r[0], r[1].tolist(), r[2], events)
+        if gap is not None:
+            if not self._gap(run, ti, gap < 0, events):
+                self._pre_push(t, w, f, i, i + 1, events)
+                return
+            filler.resume()
+            rows, _ = filler.push(ti, np.array(x))
+            for r in rows:
+                self._one_row(run, r[0], r[1].tolist(), r[2], events)
+
+    def _one_row(self, run: _Run, ti: float, x: list[float], real: bool, events) -> None:
+        """One sample out of the gap filler (real, or a fill for the detector only)."""
+        w0, w1, w2, f0, f1, f2 = x
         self._t_last = ti
         idx = run.n
         run.n = idx + 1
         tr = run.detector.step(w0, w1, w2, f0, f1, f2)
-        row = (ti, w0, w1, w2, f0, f1, f2)
+        row = (ti, w0, w1, w2, f0, f1, f2, 1.0 if real else 0.0)
         seg = run.seg
         if tr is None:
             if seg is None:
@@ -652,21 +696,39 @@ class Pipeline:
                 if seg.n_rest - run.trim - seg.transferred >= LAZY_TRANSFER_ROWS:
                     self._transfer(seg, seg.n_rest - run.trim)
             else:
-                self._rest_rows(run, t, w, f, i, i + 1, idx, events)
+                one = np.array([ti]), np.array([row[1:4]]), np.array([row[4:7]])
+                self._rest_rows(run, *one, 0, 1, idx, events, None if real else np.zeros(1, bool))
                 self._check_outage(run, events)
             return
         self._transition(run, tr, ti, idx, lambda q: q.push_row(row), events)
         self._check_outage(run, events)
 
-    def _gap(self, run: _Run, t_next: float, backwards: bool, events) -> bool:
-        """The clock stepped back, or forward by more than max_gap_periods, before t_next:
-        bridge it (True) or end the run (False).
+    def _merged(self, run: _Run, t, x, real, events) -> None:
+        """Rows out of the gap filler (array path): the fills go on as rows flagged as such."""
+        m = t.shape[0]
+        if not m:
+            return
+        w, f = x[:, :3], x[:, 3:]
+        flags = None if real.all() else real
+        q = 0
+        while q < m:
+            self._check_outage(run, events)
+            limit = self._check_rows_left(run)  # a pending outage test decides on its window
+            j = m if limit is None else min(m, q + max(1, limit))
+            self._rows(run, t, w, f, q, j, events, flags)
+            self._t_last = float(t[j - 1])
+            q = j
+        self._check_outage(run, events)
 
-        Lost samples change nothing the detector or the statistics compute, so a gap shorter
-        than detector_settle_s is bridged at once: motion that started in it is still there
-        afterwards. A longer outage is bridged at rest only, up to detector_max_outage_s, and
-        the rest goes on only if the first detector_settle_s after it agree with the rest before
-        (segment.outage_statistic) and no arming was reported meanwhile.
+    def _gap(self, run: _Run, t_next: float, backwards: bool, events) -> bool:
+        """The clock stepped back, or samples were lost for longer than the gap filler fills
+        (companion.gapfill.FILL_MAX_S), before t_next: bridge it (True) or end the run (False).
+
+        The detector's low-pass starts afresh after it. A gap shorter than detector_settle_s is
+        bridged at once: motion that started in it is still there afterwards. A longer outage is
+        bridged at rest only, up to detector_max_outage_s, and the rest goes on only if the
+        first detector_settle_s after it agree with the rest before (segment.outage_statistic)
+        and no arming was reported meanwhile.
         """
         s = self.settings
         dt = t_next - self._t_last
@@ -674,6 +736,9 @@ class Pipeline:
         if backwards or dt > s.detector_max_outage_s or (dt > s.detector_settle_s and seg is None):
             self._break(t_next, backwards, events)
             return False
+        run.detector.resume()  # its low-pass must not join the two sides
+        if seg is not None:
+            seg.breaks.append(seg.n_rest)  # nor may the statistics' tapers
         if dt <= s.detector_settle_s:
             self._counters.gaps_bridged += 1
             return True
@@ -708,7 +773,7 @@ class Pipeline:
         stat = math.inf
         if check.pre is not None and not check.armed:
             skip = check.first - seg.transferred
-            _, ww, ff = seg.fifo.peek(skip, run.check_rows)
+            _, ww, ff, _ = seg.fifo.peek(skip, run.check_rows)
             stat = outage_statistic(check.pre, ww, ff)
         if stat <= run.outage_threshold:
             self._counters.outages_bridged += 1
@@ -734,9 +799,11 @@ class Pipeline:
             if run.seg is not None:
                 self._close(run, "clock reset" if backwards else "gap", run.seg.last_t, events)
             self._forced_done += run.detector.forced_count
+            self._filled_done += run.filler.filled
         self._run = None
         self._pre = _Rows()
         self._t_last = None  # the next sample starts afresh (do not count the reset twice)
+        self._t_in = None
         self._set_state("waiting", t_next, events)
 
     def _pre_push(self, t, w, f, p: int, n: int, events) -> int:
@@ -753,7 +820,7 @@ class Pipeline:
             if back.size:
                 stop = i + int(back[0]) + 1
             self._pre.push(t, w, f, i, stop)
-            self._t_last = float(t[stop - 1])
+            self._t_last = self._t_in = float(t[stop - 1])
             i = stop
             if self._pre.size < RATE_SAMPLES:
                 continue
@@ -770,16 +837,18 @@ class Pipeline:
             facts = self._stream
             run = _Run(self.settings, 1.0 / period, facts[1], facts[2])
             self._run = run
-            tt, ww, ff = self._pre.pop(self._pre.size)
+            tt, ww, ff, _ = self._pre.pop(self._pre.size)
             self._pre = _Rows()
-            self._rows(run, tt, ww, ff, 0, tt.shape[0], events)
+            tm, xm, real, _, _ = run.filler.feed(tt, np.concatenate([ww, ff], axis=1))
+            self._merged(run, tm, xm, real, events)
             return i
         return i
 
     # ------------------------------------------------------------------ routing
 
-    def _rows(self, run: _Run, t, w, f, p: int, j: int, events) -> None:
-        """Rows p..j-1 of a gap-free stretch of the current run (array path)."""
+    def _rows(self, run: _Run, t, w, f, p: int, j: int, events, real=None) -> None:
+        """Rows p..j-1 of a gap-free stretch of the current run (array path); ``real``: which
+        rows arrived (None: all), the others are the gap filler's."""
         base = run.n
         transitions = run.detector.process(w[p:j], f[p:j])
         run.n = base + (j - p)
@@ -788,17 +857,17 @@ class Pipeline:
             k = p + (tr.index - base)
             if tr.kind == "motion":
                 if k > pos:
-                    self._rest_rows(run, t, w, f, pos, k, base + (pos - p), events)
+                    self._rest_rows(run, t, w, f, pos, k, base + (pos - p), events, real)
             elif k + 1 > pos:
-                self._moving_rows(run, t, w, f, pos, k + 1)
+                self._moving_rows(run, t, w, f, pos, k + 1, real)
             self._transition(run, tr, float(t[k]), tr.index,
-                             lambda q, k=k: q.push(t, w, f, k, k + 1), events, routed=True)
+                             lambda q, k=k: q.push(t, w, f, k, k + 1, real), events, routed=True)
             pos = k + 1
         if j > pos:
             if run.seg is not None:
-                self._rest_rows(run, t, w, f, pos, j, base + (pos - p), events)
+                self._rest_rows(run, t, w, f, pos, j, base + (pos - p), events, real)
             else:
-                self._moving_rows(run, t, w, f, pos, j)
+                self._moving_rows(run, t, w, f, pos, j, real)
 
     def _transition(self, run: _Run, tr: Transition, tk: float, idx: int, push_current, events,
                     routed: bool = False) -> None:
@@ -824,8 +893,9 @@ class Pipeline:
         # rest acquired: the rest began at onset; use rows from onset + trim on
         recent = run.recent
         onset_t = recent.time_at(max(tr.onset_index, recent.first))
-        stats = SegmentStats(run.taper, run.block, sample_period_s=run.period_s,
-                             max_blocks=self.settings.batch_max_blocks)
+        stats = PiecewiseStats(lambda: SegmentStats(run.taper, run.block,
+                                                    sample_period_s=run.period_s,
+                                                    max_blocks=self.settings.batch_max_blocks))
         seg = _Segment(stats, tr.onset_index + run.trim, onset_t)
         run.seg = seg
         run.recent = _Rows()
@@ -834,16 +904,16 @@ class Pipeline:
             recent.drop(seg.first_used - recent.first)
         if recent.size:
             r0 = recent.first
-            tt, ww, ff = recent.pop(recent.size)
-            self._rest_rows(run, tt, ww, ff, 0, tt.shape[0], r0, events)
+            tt, ww, ff, real = recent.pop(recent.size)
+            self._rest_rows(run, tt, ww, ff, 0, tt.shape[0], r0, events, real)
 
-    def _moving_rows(self, run: _Run, t, w, f, lo: int, hi: int) -> None:
+    def _moving_rows(self, run: _Run, t, w, f, lo: int, hi: int, real=None) -> None:
         rec = run.recent
-        rec.push(t, w, f, lo, hi)
+        rec.push(t, w, f, lo, hi, real)
         if rec.size > 2 * run.hold + 64:
             rec.drop(rec.size - run.hold)
 
-    def _rest_rows(self, run: _Run, t, w, f, lo: int, hi: int, r0: int, events) -> None:
+    def _rest_rows(self, run: _Run, t, w, f, lo: int, hi: int, r0: int, events, real=None) -> None:
         """Rows lo..hi-1 (run indices from r0) belong to the open rest."""
         seg = run.seg
         if r0 < seg.first_used:
@@ -858,7 +928,7 @@ class Pipeline:
             seg.base_thr = float(t[lo]) + self.settings.min_rest_s
             seg.next_thr = seg.base_thr
         first_rest = seg.n_rest
-        seg.fifo.push(t, w, f, lo, hi)
+        seg.fifo.push(t, w, f, lo, hi, real)
         seg.n_rest += hi - lo
         seg.last_t = float(t[hi - 1])
         if seg.armed is None:
@@ -883,13 +953,20 @@ class Pipeline:
             self._transfer(seg, seg.n_rest - trim)
 
     def _transfer(self, seg: _Segment, upto: int) -> None:
+        """Rows of the rest up to index upto into the statistics, a new piece at each gap."""
+        while seg.breaks and seg.breaks[0] <= upto:
+            self._transfer_rows(seg, seg.breaks.popleft())
+            seg.stats.split()
+        self._transfer_rows(seg, upto)
+
+    def _transfer_rows(self, seg: _Segment, upto: int) -> None:
         k = upto - seg.transferred
         if k <= 0:
             return
-        tt, ww, ff = seg.fifo.pop(k)
-        seg.stats.add(tt, ww, ff)
+        tt, ww, ff, real = seg.fifo.pop(k)
+        seg.stats.add(tt, ww, ff, real)
         seg.transferred = upto
-        self._counters.samples_used += k
+        self._counters.samples_used += k if real is None else int(np.count_nonzero(real))
 
     def _fire(self, run: _Run, seg: _Segment, events) -> None:
         """The armed row is now older than the trim: emit an interim fix as of that row."""

@@ -65,6 +65,7 @@ class SegmentSummary(NamedTuple):
     block_s: float  # their length, s (0 with the fallback)
     noise_model: str  # "batch means" or "white (short segment)"
     variance_factor: float  # sum(w^2) / sum(w)^2 of the Tukey weights (1/n for a plain mean)
+    weight_sum: float = math.nan  # sum(w): what the mean of this segment weighs when joined
 
     @property
     def duration_s(self) -> float:
@@ -114,6 +115,7 @@ class SegmentStats:
         self._hump_sum = float(hump.sum())  # = H
         self._ramp_sq = float((self._rise_w**2).sum())  # sum of h^2 over one half-ramp
         self.n = 0
+        self.n_real = 0  # of those, samples that arrived
         self.t_first_s = math.nan
         self.t_last_s = math.nan
         self._ref = np.zeros(6)  # first sample: keeps sums small (numerical conditioning)
@@ -130,7 +132,11 @@ class SegmentStats:
         self._group = 1
         self._raw_var_sum = np.zeros(6)  # per-sample variance inside hops (fallback)
 
-    def add(self, t_s: np.ndarray, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray) -> None:
+    def add(self, t_s: np.ndarray, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray,
+            real: np.ndarray | None = None) -> None:
+        """Samples in time order; ``real`` (bool, None: all) tells which arrived, the others
+        being the gap filler's (companion.gapfill): they keep the stream uniform, so that the
+        vibration averages out of the means, and are not counted as samples."""
         t = np.asarray(t_s, dtype=np.float64)
         w = np.asarray(omega_b_rad_s, dtype=np.float64)
         f = np.asarray(f_b_m_s2, dtype=np.float64)
@@ -153,6 +159,7 @@ class SegmentStats:
         new -= self._ref.reshape(2, 3)
         self._buf = buf
         self.n += n_new
+        self.n_real += n_new if real is None else int(np.count_nonzero(real))
         b = self.block_len
         nb = self.n // b - self._done  # new hops for the batch means
         nf = min(self._done + nb, (self.n - self.taper_len) // b) - self._folded  # and the sum
@@ -266,18 +273,85 @@ class SegmentStats:
             cov = np.diag(per_sample) * factor
             model, blocks, block_s = "white (short segment)", 0, 0.0
         return SegmentSummary(
+            weight_sum=w1,
             omega_b_rad_s=mean[:3].copy(),
             f_b_m_s2=mean[3:].copy(),
             cov_omega_rad2_s2=cov[:3, :3].copy(),
             cov_f_m2_s4=cov[3:, 3:].copy(),
             t_start_s=self.t_first_s,
             t_end_s=self.t_last_s,
-            samples=self.n,
+            samples=self.n_real,
             blocks=blocks,
             block_s=block_s,
             noise_model=model,
             variance_factor=factor,
         )
+
+
+class PiecewiseStats:
+    """A rest whose stream stopped inside it (a gap too long to fill, an outage): one
+    :class:`SegmentStats` per stretch, each Tukey-tapered at its own ends, since an edge that is
+    not tapered lets vibration into the mean (a plain sum of a sinusoid does not vanish).
+
+    Joined: the mean weighted by each piece's sum of taper weights; the pieces' noise is
+    independent (correlation times are below a block), so cov = sum (W_p / W)^2 cov_p and
+    variance_factor = sum w2_p / W^2.
+    """
+
+    def __init__(self, make) -> None:
+        self._make = make  # () -> a fresh SegmentStats
+        self.pieces = [make()]
+
+    @property
+    def n(self) -> int:
+        return sum(p.n for p in self.pieces)
+
+    @property
+    def n_real(self) -> int:
+        return sum(p.n_real for p in self.pieces)
+
+    @property
+    def t_first_s(self) -> float:
+        return next((p.t_first_s for p in self.pieces if p.n), math.nan)
+
+    @property
+    def t_last_s(self) -> float:
+        return next((p.t_last_s for p in reversed(self.pieces) if p.n), math.nan)
+
+    def add(self, t_s, omega_b_rad_s, f_b_m_s2, real=None) -> None:
+        self.pieces[-1].add(t_s, omega_b_rad_s, f_b_m_s2, real)
+
+    def split(self) -> None:
+        """The stream stopped: what follows is a new piece."""
+        if self.pieces[-1].n:
+            self.pieces.append(self._make())
+
+    def summary(self) -> SegmentSummary:
+        parts = [p.summary() for p in self.pieces if p.n]
+        if not parts:
+            raise ValueError("segment is empty: no samples were added")
+        # a piece too short to know its own noise (or all taper) adds nothing but doubt: left out
+        usable = [q for q in parts if q.weight_sum > 0 and np.isfinite(q.cov_omega_rad2_s2).all()
+                  and np.isfinite(q.cov_f_m2_s4).all()]
+        parts = usable or parts[-1:]
+        if len(parts) == 1:
+            return parts[0]
+        big = max(parts, key=lambda q: q.weight_sum)
+        weights = np.array([q.weight_sum for q in parts])
+        total = float(weights.sum())
+        share = weights / total
+        omega = sum(a * q.omega_b_rad_s for a, q in zip(share, parts, strict=True))
+        f = sum(a * q.f_b_m_s2 for a, q in zip(share, parts, strict=True))
+        cov_w = sum(a * a * q.cov_omega_rad2_s2 for a, q in zip(share, parts, strict=True))
+        cov_f = sum(a * a * q.cov_f_m2_s4 for a, q in zip(share, parts, strict=True))
+        w2 = sum(q.variance_factor * q.weight_sum**2 for q in parts)
+        models = sorted({q.noise_model for q in parts})
+        return SegmentSummary(
+            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=cov_w, cov_f_m2_s4=cov_f,
+            t_start_s=parts[0].t_start_s, t_end_s=parts[-1].t_end_s,
+            samples=sum(q.samples for q in parts), blocks=sum(q.blocks for q in parts),
+            block_s=big.block_s, noise_model=" + ".join(models) + f" ({len(parts)} pieces)",
+            variance_factor=w2 / total**2, weight_sum=total)
 
 
 def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray) -> float:

@@ -513,7 +513,8 @@ class StationarityDetector:
         self._lowpass = LowPass(m)
         self._w = trapezoid_weights(m)
         self._w2 = float(np.sum(self._w**2))  # Var(T) / Var(x) for white x (q units)
-        self._first_valid = 2 * m - 2  # first sample whose trapezoid window is full
+        self._delay = 2 * m - 2  # the trapezoid's window, less one sample
+        self._first_valid = self._delay  # first sample whose trapezoid window is full
         # kappa: Var(block mean of y) / Var(y) for white input (Bartlett: sum of the
         # autocorrelation of the taps over the block, e.g. Priestley, Spectral Analysis, 5.3)
         self._kappa, self._kappa_line = self._white_fractions(cfg.block_len)
@@ -942,6 +943,13 @@ class StationarityDetector:
 
     # ------------------------------------------------------------------ shared decisions
 
+    def resume(self) -> None:
+        """The stream goes on after a gap of lost samples: the low-pass starts afresh (its window
+        would join the two sides), the rest and its statistics are kept, and the next 2M - 2
+        samples only fill the window (no decision, nothing in the blocks)."""
+        self._lowpass = LowPass(self.cfg.half_window)
+        self._first_valid = self.n + self._delay
+
     def restart(self) -> None:
         """Forget the rest: acquire it afresh from the next blocks (the vehicle may have moved
         while the stream was silent)."""
@@ -979,7 +987,7 @@ class StationarityDetector:
             return None
         if self._try_acquire():
             cfg = self.cfg
-            onset = self.n - cfg.settle_blocks * cfg.block_len - self._first_valid
+            onset = self.n - cfg.settle_blocks * cfg.block_len - self._delay
             return Transition("rest", self.n - 1, max(0, onset))
         if self.state == "waiting":
             self.state = "moving"

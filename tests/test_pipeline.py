@@ -269,11 +269,13 @@ def test_outages_are_bridged_at_rest_up_to_max_outage_and_a_backwards_clock_ends
     t, w, f = rest_stream()
     t = t.copy()
     t[3000:] += 2.0  # 2 s without samples: an outage the rest survives
-    t[5000:] += 0.1  # and 10 lost samples: a gap
+    t[5000:] += 0.1  # 10 lost samples: filled for the detector
+    t[5500:] += 0.5  # 0.5 s lost: longer than is filled, bridged
     cfg = PipelineSettings(min_rest_s=10.0, **NAV)
     p, events = run(cfg, t, w, f)
     assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
     assert p.counters.outages_bridged == 1 and p.counters.gaps_bridged == 1
+    assert p.counters.samples_filled == 10
     states = [(e.state, e.t_s) for e in of(events, StateChanged)]
     assert ("checking", t[3000]) in states and states[-2][0] == "fixed"
     assert of(events, SegmentEnded)[0].samples_used == pytest.approx(t.shape[0] - 200, abs=300)
@@ -332,30 +334,42 @@ def test_memory_is_bounded_over_a_long_rest():
         sizes.append(
             (
                 seg.fifo.size,
-                seg.stats._buf.shape[0],
-                len(seg.stats._complete),
+                seg.stats.pieces[-1]._buf.shape[0],
+                len(seg.stats.pieces[-1]._complete),
                 len(run_.detector._ring),
                 run_.recent.size,
             )
         )
     fifo, buf, blocks, ring, recent = (max(s[i] for s in sizes) for i in range(5))
     assert fifo <= 100 + 512 and buf <= 100 + 3 * 200 + 512 and blocks < 64 and ring <= 240
-    assert recent == 0
+    assert recent == 0 and len(seg.stats.pieces) == 1
     # nothing grows with the segment: the second half never exceeds the first
     assert [max(s[i] for s in sizes[9:]) <= max(s[i] for s in sizes[:9]) for i in range(4)] == [
         True
     ] * 4
 
 
+def lossy(sim, n):
+    """The first n samples with a NaN, 1 % of the samples lost (filled), a burst of 30 lost
+    (filled), 0.5 s lost (bridged) and a 1 s outage at rest (tested)."""
+    t, w, f = sim.t_s[:n].copy(), sim.omega_b_rad_s[:n].copy(), sim.f_b_m_s2[:n].copy()
+    w[3500, 0] = np.nan
+    t[6000:] += 1.0
+    keep = np.ones(n, bool)
+    keep[np.random.default_rng(5).choice(np.arange(100, n - 100, 7), 14, replace=False)] = False
+    keep[4000:4030] = False
+    keep[5000:5100] = False
+    return t[keep], w[keep], f[keep]
+
+
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_any_batch_split_gives_identical_events(data, taxi_rest_drive_off):
     sim = taxi_rest_drive_off
-    n = 9000  # taxi, the rest, a NaN, a clock gap, a backwards clock
-    t, w, f = sim.t_s[:n].copy(), sim.omega_b_rad_s[:n].copy(), sim.f_b_m_s2[:n].copy()
-    w[3500, 0] = np.nan
-    t[6000:] += 1.0
-    t[8000:] -= 500.0
+    n = 9000  # taxi, the rest, a NaN, lost samples, an outage, a backwards clock
+    t, w, f = lossy(sim, n)
+    t[8000 - 100:] -= 500.0
+    n = t.shape[0]
     cfg = PipelineSettings(min_rest_s=5.0, update_interval_s=1.5, **NAV)
     _, whole = run(cfg, t, w, f)
     cuts = data.draw(st.lists(st.integers(1, n - 1), min_size=1, max_size=60))
@@ -370,14 +384,14 @@ def test_any_batch_split_gives_identical_events(data, taxi_rest_drive_off):
 def test_live_service_batches_of_one_sample_give_the_replay_events(taxi_rest_drive_off):
     """Every sample its own batch (the per-sample path end to end) against one big batch."""
     sim = taxi_rest_drive_off
-    n = 9000
-    t, w, f = sim.t_s[:n].copy(), sim.omega_b_rad_s[:n].copy(), sim.f_b_m_s2[:n].copy()
-    w[3500, 0] = np.nan
-    t[6000:] += 1.0
+    t, w, f = lossy(sim, 9000)
     cfg = PipelineSettings(min_rest_s=5.0, update_interval_s=1.5, **NAV)
-    _, whole = run(cfg, t, w, f)
-    _, single = run(cfg, t, w, f, cuts=range(1, n))
+    p, whole = run(cfg, t, w, f)
+    _, single = run(cfg, t, w, f, cuts=range(1, t.shape[0]))
     assert canon(single) == canon(whole)
+    c = p.counters
+    # filled: the 14 lost, the burst of 30 and the NaN sample (dropped, then filled)
+    assert c.samples_filled == 45 and c.gaps_bridged == 1 and c.outages_bridged == 1
     kinds = {type(e).__name__ for e in whole}
     assert kinds == {"StateChanged", "MotionStarted", "FixUpdate", "SegmentEnded"}
 

@@ -393,16 +393,14 @@ def test_link_loss_keeps_state_and_fix_and_recovers(tmp_path):
     assert after[-1]["link"]["losses"] >= 1 and after[-1]["link"]["reopens"] >= 1
     kinds = [e["kind"] for e in after[-1]["link_events"]]
     assert kinds.index("lost") < len(kinds) - 1 - kinds[::-1].index("recovered")
-    # The clock gap ended the segment (with its final fix); a new rest gave a new fix.
-    ends = service.of(SegmentEnded)
-    assert [e.cause for e in ends][:1] == ["gap"]
-    gap_end_s = ends[0].rest_end_t_s
-    assert 28.0 < gap_end_s < 31.0
-    finals = [e.fix for e in service.of(FixUpdate) if e.final]
-    assert finals and finals[0].t_end_s <= gap_end_s and finals[0].valid
-    later = [e.fix for e in service.of(FixUpdate) if e.fix.t_start_s > gap_end_s + 15.0]
-    assert later and later[-1].valid
-    assert after[-1]["pipeline"]["clock_gaps"] >= 1
+    # The vehicle stood still on both sides of the outage: the rest went on across it (one
+    # segment), and its fixes after the outage use the samples before it too.
+    assert service.of(SegmentEnded) == []
+    later = [e.fix for e in service.of(FixUpdate) if e.fix.t_end_s > 50.0]
+    assert later and later[-1].valid and later[-1].t_start_s < 11.0
+    assert after[-1]["pipeline"]["outages_bridged"] == 1
+    # while the test ran, the service said so (and injected nothing)
+    assert any(s["state"] == "checking" for s in statuses)
     # Origin and home went in once, from the first rest; the outage did not repeat them.
     outcomes = [(e.action, e.outcome) for e in service.of(InjectEvent)]
     assert outcomes.count(("origin", "confirmed")) == 1

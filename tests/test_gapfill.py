@@ -1,0 +1,116 @@
+"""companion.gapfill: AR interpolation against closed-form sinusoids, and feed() against push()."""
+
+import itertools
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.gapfill import GapFiller, fit_ar, interpolate
+
+RATE_HZ = 200.0
+
+
+def vibrating(n, noise=0.0, seed=0):
+    """Engine vibration at 37 Hz and its 2nd harmonic on a constant, per channel, sampled at 200 Hz."""
+    rng = np.random.default_rng(seed)
+    t = 10.0 + np.arange(n) / RATE_HZ
+    dc = np.array([7e-5, -3e-5, 2e-5, 0.1, -0.2, -9.8])
+    amp = np.array([5e-3, 5e-3, 2e-3, 0.5, 0.5, 1.0])
+    phase = rng.uniform(0, 2 * np.pi, (2, 6))
+    x = dc + amp * (np.sin(2 * np.pi * 37.0 * t[:, None] + phase[0])
+                    + 0.3 * np.sin(2 * np.pi * 74.0 * t[:, None] + phase[1]))
+    return t, x + noise * amp * rng.standard_normal((n, 6))
+
+
+def test_lost_samples_of_a_sum_of_sinusoids_are_filled_exactly():
+    _, x = vibrating(1000)
+    coef = fit_ar(x[:600])
+    for lost in ([700], range(700, 730), [700, 702, 703, 709, 720]):
+        miss = np.zeros(1000, bool)
+        miss[list(lost)] = True
+        filled = interpolate(np.where(miss[:, None], 0.0, x), miss, coef)
+        np.testing.assert_allclose(filled[miss], x[miss], rtol=0, atol=1e-8 * np.abs(x).max())
+    assert fit_ar(x[:20]) is None  # too short to fit 13 coefficients
+
+
+def test_fills_are_as_good_as_the_noise_and_far_better_than_straight_lines():
+    t, x = vibrating(4000, noise=1e-3, seed=2)
+    lost = np.zeros(4000, bool)
+    lost[np.random.default_rng(3).choice(np.arange(500, 3900), 300, replace=False)] = True
+    filler = GapFiller(1.0 / RATE_HZ)
+    tm, xm, real, taken, gap = filler.feed(t[~lost], x[~lost])
+    tail = filler.flush()
+    assert taken == int(np.count_nonzero(~lost)) and gap is None
+    tm = np.concatenate([tm, [r[0] for r in tail]])
+    xm = np.concatenate([xm, [r[1] for r in tail]]) if tail else xm
+    real = np.concatenate([real, [r[2] for r in tail]])
+    np.testing.assert_allclose(tm, t, rtol=0, atol=1e-9)  # every lost sample back, in order
+    assert (real == ~lost).all() and filler.filled == 300
+    amp = np.array([5e-3, 5e-3, 2e-3, 0.5, 0.5, 1.0])
+    err = (xm[lost] - x[lost]) / amp
+    assert np.sqrt((err**2).mean(axis=0)).max() < 3e-3  # noise: 1e-3 of the amplitude
+    linear = np.stack([np.interp(t[lost], t[~lost], x[~lost, c]) for c in range(6)], 1)
+    assert np.sqrt((((linear - x[lost]) / amp) ** 2).mean(axis=0)).min() > 0.3
+
+
+def test_a_gap_longer_than_is_filled_is_handed_back():
+    t, x = vibrating(800)
+    keep = np.ones(800, bool)
+    keep[400:500] = False  # 0.5 s
+    filler = GapFiller(1.0 / RATE_HZ)
+    _, _, _, taken, gap = filler.feed(t[keep], x[keep])
+    assert taken == 400 and gap == 100 and filler.unfilled_gaps == 1
+    filler.resume()
+    _, _, real, taken, gap = filler.feed(t[keep][400:], x[keep][400:])
+    assert taken == 300 and gap is None and real.all()
+
+
+@st.composite
+def lossy_streams(draw):
+    n = draw(st.integers(50, 700))
+    keep = np.ones(n, bool)
+    for start, length in draw(st.lists(st.tuples(st.integers(1, n - 1), st.integers(1, 70)), max_size=8)):
+        keep[start:start + length] = False
+    keep[0] = True
+    cuts = draw(st.lists(st.integers(1, n - 1), max_size=8, unique=True))
+    return keep, sorted(cuts)
+
+
+def by_push(t, x):
+    filler, out = GapFiller(1.0 / RATE_HZ), []
+    for ti, xi in zip(t, x, strict=True):
+        rows, gap = filler.push(float(ti), xi)
+        out += rows
+        if gap is not None:
+            filler.resume()
+            rows, _ = filler.push(float(ti), xi)
+            out += rows
+    return filler, out + filler.flush()
+
+
+def by_feed(t, x, cuts):
+    filler, out = GapFiller(1.0 / RATE_HZ), []
+    for lo, hi in itertools.pairwise([0, *[c for c in cuts if c < t.shape[0]], t.shape[0]]):
+        while lo < hi:
+            tm, xm, real, taken, gap = filler.feed(t[lo:hi], x[lo:hi])
+            out += list(zip(tm.tolist(), xm, real.tolist(), strict=True))
+            lo += taken
+            if gap is not None:
+                filler.resume()
+    return filler, out + filler.flush()
+
+
+@settings(max_examples=60, deadline=None)
+@given(lossy_streams())
+def test_feed_equals_push_for_any_losses_and_batch_split(case):
+    keep, cuts = case
+    t, x = vibrating(keep.shape[0], noise=1e-3, seed=7)
+    t, x = t[keep], x[keep]
+    f_ref, ref = by_push(t, x)
+    f_vec, vec = by_feed(t, x, cuts)
+    assert [(a, c) for a, _, c in vec] == [(a, c) for a, _, c in ref]
+    for (_, xa, _), (_, xb, _) in zip(vec, ref, strict=True):
+        np.testing.assert_array_equal(xa, xb)
+    assert (f_vec.filled, f_vec.unfilled_gaps, f_vec.coef_age) == (f_ref.filled, f_ref.unfilled_gaps,
+                                                                   f_ref.coef_age)
