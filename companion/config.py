@@ -58,6 +58,7 @@ class LandmarkConfig:
 class VehicleConfig:
     alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0, doc="site altitude AMSL (m) for the fix")
     sigma_alt_m: float = _spec(30.0, lo=0.01, hi=10000.0, doc="1-sigma of alt_m: GPS_INPUT vert_accuracy")
+    baro_altitude: bool = _spec(True, doc="without alt_m: ISA altitude from SCALED_PRESSURE")
 
 
 def _pipe(name: str):
@@ -135,6 +136,7 @@ class ZenohConfig:
 @dataclasses.dataclass(frozen=True)
 class ServiceConfig:
     state_file: str | None = _spec(None, doc="last valid fix, written atomically; unset = none")
+    record_tlog: str | None = _spec(None, doc="tlog of every frame received (truncated); unset = none")
     status_interval_s: float = _spec(1.0, lo=0.1, hi=60.0)
 
 
@@ -227,6 +229,8 @@ def _check_semantics(cfg: Config) -> None:
     names = [lm.name for lm in cfg.landmark]
     if len(set(names)) != len(names):
         raise ConfigError(f"landmark.name: names must be unique, got {names}")
+    if cfg.service.record_tlog is not None and not cfg.service.record_tlog.strip():
+        raise ConfigError("service.record_tlog: empty path (leave the key out to record nothing)")
     prefix = cfg.zenoh.key_prefix
     if not prefix or prefix.startswith("/") or prefix.endswith("/") or any(c in prefix for c in "*$?#"):
         raise ConfigError(f"zenoh.key_prefix: {prefix!r} must be a plain key: no wildcards, no edge '/'")

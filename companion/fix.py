@@ -44,6 +44,8 @@ class Fix:
     landmark: str | None = None
     sensor_verdict: str = ""
     restored: bool = False
+    sigma_alt_m: float | None = None  # 1-sigma of alt_m
+    alt_source: str | None = None  # "config" ([vehicle] alt_m), "barometer" (ISA), None: no altitude
 
     @property
     def sigma_horizontal_m(self) -> float:

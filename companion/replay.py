@@ -16,14 +16,15 @@ from typing import Any, TextIO
 import numpy as np
 from geographiclib.geodesic import Geodesic
 
+from companion.altitude import BaroLog, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
-from companion.pipeline import FixUpdate, Pipeline, sorted_median
+from companion.pipeline import FixUpdate, Pipeline, PipelineCounters, sorted_median
 from companion.wire.reader import Counters, read_tlog_ahead
 
 GNSS_NAMES = frozenset({"GPS_RAW_INT", "GLOBAL_POSITION_INT"})
-WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE"}
+WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE", "SCALED_PRESSURE"}
 
 
 @dataclasses.dataclass
@@ -71,6 +72,29 @@ class _Gnss:
             sorted_median(self.alt_m[0][m]),
             int(m.sum()),
         )
+
+
+def _take_baro(baros: dict[tuple[int, int], BaroLog], arrays: dict[str, np.ndarray]) -> None:
+    """SCALED_PRESSURE rows per sender (sysid, compid): the IMU's autopilot is chosen at the end."""
+    a = arrays.get("SCALED_PRESSURE")
+    if a is None or not a.size:
+        return
+    sender = a["_sysid"].astype(np.int64) * 256 + a["_compid"]
+    for key in np.unique(sender).tolist():
+        baros.setdefault(divmod(key, 256), BaroLog()).take(a[sender == key])
+
+
+def _with_altitude(fix: Fix, cfg: Config, ingest: ImuIngest, key: StreamKey, epoch: int,
+                   baros: dict[tuple[int, int], BaroLog]) -> Fix:
+    """The fix's altitude: [vehicle] alt_m, else the median SCALED_PRESSURE of the IMU's
+    autopilot whose tlog time falls within the fix's rest (mapped as for the GNSS reference)."""
+    baro = None
+    log = baros.get((key.sysid, key.compid))
+    if log is not None and cfg.vehicle.alt_m is None and cfg.vehicle.baro_altitude:
+        t0 = ingest.log_time_usec(key, fix.t_start_s, epoch)
+        t1 = ingest.log_time_usec(key, fix.t_end_s, epoch)
+        baro = log.altitude(t0, t1) if t0 is not None and t1 is not None else None
+    return with_altitude(fix, cfg.vehicle, baro)
 
 
 def gnss_error(fix: Fix, ref: tuple[float, float, float, int]) -> dict[str, Any]:
@@ -140,7 +164,9 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
     ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
     active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
     finals: dict[StreamKey, list[tuple[int, Fix]]] = {}  # (clock epoch, fix)
+    done: dict[StreamKey, PipelineCounters] = {}  # per stream, all its pipelines together
     gnss = _Gnss()
+    baros: dict[tuple[int, int], BaroLog] = {}
     counters = Counters()
     size = Path(path).stat().st_size if Path(path).is_file() else 0
     bar = _Progress(size, progress or sys.stderr, progress is not None)
@@ -156,6 +182,7 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
             if current is None or current[0] != epoch:
                 if current is not None:  # the autopilot rebooted: its clock restarted
                     take(key, current[0], current[1].finish())
+                    done[key] = current[1].counters.plus(done.get(key))
                 current = active[key] = (epoch, Pipeline(settings))
             take(key, epoch, current[1].feed(batch))
 
@@ -163,16 +190,20 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
         counters.add(batch.counters)
         arrays = batch.arrays()
         gnss.take(arrays)
+        _take_baro(baros, arrays)
         run(ingest.feed(arrays))
         bar.update(counters.bytes_total)
     run(ingest.finish())
     for key, (epoch, pipe) in active.items():
         take(key, epoch, pipe.finish())
+        done[key] = pipe.counters.plus(done.get(key))
     bar.close()
 
     chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
     epochs_fixes = finals.get(chosen, []) if chosen else []
+    epochs_fixes = [(ep, _with_altitude(fix, cfg, ingest, chosen, ep, baros)) for ep, fix in epochs_fixes]
     summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss)
+    summary["pipeline"] = dataclasses.asdict(done[chosen]) if chosen in done else {}
     return ReplayResult([fix for _, fix in epochs_fixes], summary)
 
 
@@ -214,6 +245,19 @@ def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss) -> dict[st
     return summary
 
 
+def _link_line(s: dict[str, Any]) -> str:
+    """What the link did to the chosen IMU stream, in words (empty when nothing happened)."""
+    clock = s["imu_streams"].get(s["imu_stream"], {}) if s["imu_stream"] else {}
+    pipe = s.get("pipeline", {})
+    words = [("repeated", clock.get("duplicates", 0)), ("put back in order", clock.get("reordered", 0)),
+             ("too late", clock.get("backward", 0)), ("wild stamps dropped", clock.get("outliers", 0)),
+             ("lost samples filled", pipe.get("samples_filled", 0)),
+             ("gaps bridged", pipe.get("gaps_bridged", 0)),
+             ("outages bridged", pipe.get("outages_bridged", 0)),
+             ("outages that ended a rest", pipe.get("outages_ended_rest", 0))]
+    return ", ".join(f"{n} {what}" for what, n in words if n)
+
+
 def format_table(result: ReplayResult) -> str:
     """A readable table of the fixes and the summary (the default, non-JSON output)."""
     s = result.summary
@@ -225,6 +269,9 @@ def format_table(result: ReplayResult) -> str:
     for name, st in s["imu_streams"].items():
         if st["gyro_calibration"]:
             lines.append(f"  {name}: {st['gyro_calibration']}")
+    link = _link_line(s)
+    if link:
+        lines.append(f"link: {link}")
     if s.get("reason"):
         lines.append(f"no fix: {s['reason']}")
     errors = {e["fix"]: e for e in s["gnss_errors"]}

@@ -60,6 +60,8 @@ def test_default_toml_documents_every_key_with_the_real_default():
                         "sigma_bearing_deg": 0.1}]}, r"landmark\[0\].lat_deg: 95.0 is outside"),
         ({"landmark": {"name": "m"}}, "landmark: expected \\[\\[landmark\\]\\] tables"),
         ({"gnss": {}}, "gnss: unknown section"),
+        ({"vehicle": {"baro_altitude": 1}}, "vehicle.baro_altitude: expected true or false"),
+        ({"service": {"record_tlog": 3}}, "service.record_tlog: expected a string"),
         ({"imu": 3}, "imu: expected a table"),
     ],
 )

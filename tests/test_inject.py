@@ -121,6 +121,18 @@ def test_gps_input_altitude_sigma_and_satellites_come_from_the_config():
         parse_config({"vehicle": {"sigma_alt_m": 0.0}})
 
 
+def test_gps_input_vert_accuracy_is_the_fix_altitude_sigma():
+    # A barometric altitude (alt_source "barometer") carries its own 1-sigma: GPS_INPUT says so.
+    inj = Injector(InjectSettings(modes=frozenset({"gps_input"}), sigma_alt_m=2.5, accuracy_scale=2.0))
+    fix = make_fix(alt_m=412.0, sigma_alt_m=123.5, alt_source="barometer")
+    m = roundtrip(inj.update(fix, True, 10.0, TARGET).messages[0])
+    assert m.alt == pytest.approx(412.0) and m.vert_accuracy >= 247.0
+    assert m.vert_accuracy == pytest.approx(247.0, rel=1e-6) and m.vdop == pytest.approx(99.99, rel=1e-5)
+    # A fix without its own sigma_alt_m: the configured [vehicle] sigma_alt_m.
+    m = roundtrip(gps_input_message(make_fix(), 10.0, inj.s))
+    assert m.vert_accuracy == pytest.approx(5.0)
+
+
 @pytest.mark.parametrize(("heading", "yaw"), [(0.0, 36000), (359.996, 36000), (0.004, 36000), (90.0, 9000)])
 def test_gps_input_yaw_north_is_36000(heading, yaw):
     m = roundtrip(gps_input_message(make_fix(heading_deg=heading), 1.0, InjectSettings()))

@@ -63,8 +63,9 @@ class InjectSettings:
     max_sigma_m: float = 5000.0  # never inject a fix whose horizontal 1-sigma is larger
     accuracy_scale: float = 1.0  # GPS_INPUT accuracies x this: may only make them larger
     gps_input_rate_hz: float = 5.0  # ArduPilot drops the GPS after about 4 s of silence
-    # The altitude comes from the configuration (site survey or map), not from the inertial fix;
-    # its 1-sigma is therefore a setting too ([vehicle] sigma_alt_m). 30 m: a conservative map figure.
+    # GPS_INPUT vert_accuracy is the fix's own sigma_alt_m ([vehicle] sigma_alt_m with alt_m, the
+    # barometer's otherwise); this one only for a fix that carries none (made by hand or before
+    # fixes had it), whose altitude can only be the configured one. 30 m: a conservative map figure.
     sigma_alt_m: float = 30.0
     speed_accuracy_m_s: float = 0.1  # at rest by the detector's standard: speed is ~0
     # No satellites are involved. The count only feeds the driver's align check (>= 6); the
@@ -180,7 +181,8 @@ def gps_input_message(fix: Fix, imu_time_s: float, s: InjectSettings) -> Any:
     """GPS_INPUT (232) for a fix at rest: every field set honestly, so no ignore bit (MAVLINK.md).
     horiz_accuracy is the fix's horizontal 1-sigma (times accuracy_scale >= 1), never less."""
     h_acc = f32_at_least(fix.sigma_horizontal_m * s.accuracy_scale)
-    v_acc = f32_at_least(s.sigma_alt_m * s.accuracy_scale)
+    sigma_alt_m = fix.sigma_alt_m if fix.sigma_alt_m is not None else s.sigma_alt_m
+    v_acc = f32_at_least(sigma_alt_m * s.accuracy_scale)
     known_heading = math.isfinite(fix.sigma_heading_deg) and fix.sigma_heading_deg <= s.max_sigma_heading_deg
     return mavlink2.MAVLink_gps_input_message(
         time_usec=round(imu_time_s * 1e6),

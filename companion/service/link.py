@@ -1,5 +1,6 @@
 """The MAVLink link to the autopilot: raw bytes parsed once by companion.wire's StreamParser, the
-autopilot lock, 1 Hz HEARTBEAT, IMU stream requests, signing, loss detection and reconnection.
+autopilot lock, 1 Hz HEARTBEAT, IMU (and barometer) stream requests, signing, loss detection and
+reconnection; optionally every frame received recorded as a tlog (companion.service.record).
 
 Only the few control frames (HEARTBEAT, COMMAND_ACK, GPS_GLOBAL_ORIGIN, ...) are decoded by
 pymavlink; the IMU stream stays numpy columns (LinkPoll.decode), so 1 kHz costs little.
@@ -19,6 +20,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.service.record import TlogRecorder
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 from companion.wire.reader import Batch, StreamParser, decoded_dtype
 
@@ -90,6 +92,7 @@ class LinkSettings:
     target_component: int | None = None
     imu_messages: tuple[str, ...] = ("HIGHRES_IMU",)
     imu_rate_hz: float = 50.0  # 0: leave the autopilot's rates alone
+    baro_rate_hz: float = 0.0  # SCALED_PRESSURE asked at this rate; 0: not asked
     signing_key_hex: str | None = None
     allow_unsigned: bool = False  # with a key: accept unsigned frames from the autopilot too
     link_timeout_s: float = 3.0
@@ -127,8 +130,8 @@ class LinkSettings:
         for label in positive:
             if not getattr(self, label) > 0:
                 raise LinkError(f"{label} must be > 0")
-        if self.imu_rate_hz < 0 or self.request_tries < 1:
-            raise LinkError("imu_rate_hz must be >= 0 and request_tries >= 1")
+        if self.imu_rate_hz < 0 or self.baro_rate_hz < 0 or self.request_tries < 1:
+            raise LinkError("imu_rate_hz and baro_rate_hz must be >= 0 and request_tries >= 1")
 
     def signing_key(self) -> bytes | None:
         if self.signing_key_hex is None:
@@ -258,15 +261,18 @@ class MavlinkLink:
         *,
         clock: Callable[[], float] = time.monotonic,
         connect: Callable[..., Any] = mavutil.mavlink_connection,
+        recorder: TlogRecorder | None = None,
     ) -> None:
         self.settings = settings
         self._clock = clock
         self._connect = connect
+        self._recorder = recorder
         self._conn: Any = None
         self._mav: mavlink2.MAVLink | None = None
         # Signatures are checked once, here; control frames are then decoded without a key.
         self._decoder = mavlink2.MAVLink(None)
         self._parser = StreamParser()
+        self._parsed_bytes = 0  # fed to self._parser: its frame positions count from there
         self._autopilot: tuple[int, int] | None = None
         self._state = "closed"
         self._last_rx_s: float | None = None
@@ -330,6 +336,7 @@ class MavlinkLink:
             conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
         self._conn, self._mav = conn, mav
         self._parser = StreamParser()  # a half frame from the old connection must not survive
+        self._parsed_bytes = 0
         self._next_hb_s = now
         if self._state == "closed":
             self._state = "waiting" if self._autopilot is None else "lost"
@@ -388,14 +395,17 @@ class MavlinkLink:
     # --- IMU stream requests ---------------------------------------------------------------------
 
     def request_streams(self) -> None:
-        """Ask (again) for the IMU streams with MAV_CMD_SET_MESSAGE_INTERVAL (511), one at a time:
-        COMMAND_ACK does not say which message it answers, so requests are not overlapped."""
+        """Ask (again) for the IMU streams and SCALED_PRESSURE with MAV_CMD_SET_MESSAGE_INTERVAL
+        (511), one at a time: COMMAND_ACK does not say which message it answers, so requests are
+        not overlapped."""
         s = self.settings
-        if s.imu_rate_hz <= 0:
-            self._requests = []
-            return
-        interval_us = round(1e6 / s.imu_rate_hz)
-        self._requests = [_StreamRequest(IMU_MESSAGE_IDS[n], interval_us) for n in s.imu_messages]
+        self._requests = []
+        if s.imu_rate_hz > 0:
+            interval_us = round(1e6 / s.imu_rate_hz)
+            self._requests = [_StreamRequest(IMU_MESSAGE_IDS[n], interval_us) for n in s.imu_messages]
+        if s.baro_rate_hz > 0:
+            msg_id = mavlink2.MAVLINK_MSG_ID_SCALED_PRESSURE
+            self._requests.append(_StreamRequest(msg_id, round(1e6 / s.baro_rate_hz)))
 
     def _tick_requests(self, now: float, events: list[LinkEvent]) -> None:
         if not self._requests or self._autopilot is None or self._state != "connected":
@@ -563,6 +573,20 @@ class MavlinkLink:
         )
         return messages, rejected_pos
 
+    def _record(
+        self, batch: Batch, drain_ends: list[int], drain_usec: list[int], rejected_pos: np.ndarray
+    ) -> None:
+        """Every frame of the batch (any sender; not those whose signature failed), stamped with
+        the arrival of the drain that completed it."""
+        assert self._recorder is not None
+        end = batch.pos + batch.frame_len - self._parsed_bytes  # within this poll's data
+        which = np.minimum(np.searchsorted(drain_ends, end), len(drain_ends) - 1)
+        stamps = np.asarray(drain_usec, dtype=np.int64)[which].tolist()
+        keep = range(len(batch))
+        if rejected_pos.size:
+            keep = np.flatnonzero(~np.isin(batch.pos, rejected_pos)).tolist()
+        self._recorder.write([stamps[i] for i in keep], [batch.raw(i) for i in keep])
+
     def _check_loss(self, now: float, events: list[LinkEvent]) -> None:
         s = self.settings
         if (
@@ -589,6 +613,9 @@ class MavlinkLink:
         start = self._clock()
         deadline = start + max(0.0, timeout_s)
         data = bytearray()
+        # For the recording: where each drain's bytes end in `data`, and when they arrived.
+        drain_ends: list[int] = []
+        drain_usec: list[int] = []
         while True:
             now = self._clock()
             if self._conn is None and now >= self._next_open_s:
@@ -608,7 +635,11 @@ class MavlinkLink:
                 wake = min(left, self._next_hb_s - now)
                 if self._requests and self._requests[0].deadline_s is not None:
                     wake = min(wake, self._requests[0].deadline_s - now)
-                data += self._read_available(max(0.0, wake))
+                got = self._read_available(max(0.0, wake))
+                if got:
+                    data += got
+                    drain_ends.append(len(data))
+                    drain_usec.append(time.time_ns() // 1000)  # a tlog stamp: Unix epoch
             if self._clock() >= deadline or len(data) >= _MAX_POLL_BYTES:
                 break
         now = self._clock()
@@ -621,6 +652,9 @@ class MavlinkLink:
             batch = self._parser.feed(bytes(data), arrival_usec)
             if len(batch):
                 messages, rejected_pos = self._process(batch, now, events)
+                if self._recorder is not None:
+                    self._record(batch, drain_ends, drain_usec, rejected_pos)
+            self._parsed_bytes += len(data)
         self._check_loss(now, events)
         for e in events:
             log.info("link %s: %s", e.kind, e.detail)

@@ -21,6 +21,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.altitude import BaroLog, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream, offset_param_names
@@ -35,6 +36,7 @@ from companion.pipeline import (
 from companion.service.bus import BusError, BusSettings, FixBus
 from companion.service.inject import InjectEvent, Injector, InjectOutput, InjectSettings
 from companion.service.link import AutopilotLink, LinkError, LinkSettings, MavlinkLink
+from companion.service.record import TlogRecorder
 from companion.service.statefile import StateFile
 
 log = logging.getLogger(__name__)
@@ -66,10 +68,30 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128  # HEARTBEAT base_mode bit (common.xml MAV_MODE
 WANTED = IMU_NAMES | {"PARAM_VALUE"}
 # Autopilot messages the injector understands (it ignores the others, STATUSTEXT included).
 INJECTOR_MESSAGES = frozenset({"COMMAND_ACK", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "STATUSTEXT"})
+# Without [vehicle] alt_m the barometer gives the altitude: SCALED_PRESSURE asked at this rate
+# (a minute at rest: 300 samples; ArduPilot streams it in its RAW_SENS group anyway).
+BARO_RATE_HZ = 5.0
+BARO_MAX_AGE_S = 86400.0  # pressure samples kept (5 Hz: 7 MB); a longer rest uses its last day
+# The inject modes that send an altitude (EXTERNAL_POSITION_ESTIMATE sends z = NaN: MAVLINK.md).
+ALTITUDE_MODES = ("origin", "home", "gps_input")
 
 
 class ServiceError(ValueError):
     """The service cannot start (bad link or Zenoh settings), in one line."""
+
+
+def uses_barometer(cfg: Config) -> bool:
+    """No configured altitude and the barometer allowed: the fix's altitude is SCALED_PRESSURE's."""
+    return cfg.vehicle.alt_m is None and cfg.vehicle.baro_altitude
+
+
+def _check_altitude(cfg: Config) -> None:
+    needs = [m for m in ALTITUDE_MODES if m in cfg.inject.modes]
+    if needs and cfg.vehicle.alt_m is None and not cfg.vehicle.baro_altitude:
+        raise ServiceError(
+            f"inject.mode {cfg.inject.mode!r} sends an altitude ({', '.join(needs)}): set "
+            "[vehicle] alt_m (or allow the barometer with [vehicle] baro_altitude = true)"
+        )
 
 
 def _fix_text(fix: Fix) -> str:
@@ -103,12 +125,22 @@ class LiveService:
         self.cfg = cfg
         self._clock = clock
         self._observer = observer
+        self.recorder = (
+            TlogRecorder(cfg.service.record_tlog, clock=clock)
+            if cfg.service.record_tlog is not None and link is None
+            else None
+        )
         try:
+            _check_altitude(cfg)
             self.settings = pipeline_settings(cfg)
+            baro_rate_hz = BARO_RATE_HZ if uses_barometer(cfg) else 0.0
             self.link = (
                 link
                 if link is not None
-                else MavlinkLink(LinkSettings.from_config(cfg.mavlink, cfg.imu))
+                else MavlinkLink(
+                    LinkSettings.from_config(cfg.mavlink, cfg.imu, baro_rate_hz=baro_rate_hz),
+                    recorder=self.recorder,
+                )
             )
             self.injector = Injector(InjectSettings.from_config(cfg.inject, cfg.vehicle))
             if bus is None and cfg.zenoh.enabled:
@@ -120,6 +152,8 @@ class LiveService:
             system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets
         )
         self.state_file = StateFile(cfg.service.state_file) if cfg.service.state_file else None
+        self.baro = BaroLog(BARO_MAX_AGE_S)  # the autopilot's SCALED_PRESSURE, on the arrival clock
+        self._altitude_note = ""  # why the last fix has no altitude, said once per reason
         # Stream choice: samples of every candidate are held for STREAM_SELECT_S of IMU time.
         self.chosen: StreamKey | None = None
         self._pending: list[tuple[StreamKey, int, ImuBatch]] = []
@@ -155,6 +189,8 @@ class LiveService:
     def start(self) -> None:
         """Bind the link (so nothing sent before the first poll is lost), open Zenoh in the
         background, and republish the saved fix marked restored (never injected)."""
+        if self.recorder is not None:
+            self.recorder.open()
         opener = getattr(self.link, "open", None)
         if opener is not None:
             opener()
@@ -175,6 +211,8 @@ class LiveService:
             self.bus.close(BUS_CLOSE_S)  # Zenoh errors on close are logged by the bus itself
         with contextlib.suppress(OSError):
             self.link.close()
+        if self.recorder is not None:
+            self.recorder.close()
 
     # --- one step --------------------------------------------------------------------------------
 
@@ -188,7 +226,10 @@ class LiveService:
                 self._param_tries = 0  # ask again on every (re)connection
                 self._next_param_s = now
         if poll.batch is not None and poll.autopilot is not None:
-            present = poll.batch.message_names() & WANTED
+            names = poll.batch.message_names()
+            if "SCALED_PRESSURE" in names and uses_barometer(self.cfg):
+                self.baro.take(poll.decode("SCALED_PRESSURE"))  # before the fixes of this poll
+            present = names & WANTED
             if present:
                 arrays = {name: poll.decode(name) for name in present}
                 self._take(self.ingest.feed(arrays))
@@ -278,6 +319,7 @@ class LiveService:
                 # A gap or a clock reset ends the rest too: the vehicle may have moved unseen.
                 self._send(self.injector.update(self.inject_fix, False, ev.t_s, target))
         elif isinstance(ev, FixUpdate):
+            ev = dataclasses.replace(ev, fix=self._with_altitude(ev.fix))
             fix = ev.fix
             self.counters["fixes"] += 1
             self.inject_fix = fix
@@ -296,6 +338,31 @@ class LiveService:
         if self._observer is not None:
             self._observer(ev)
 
+    def _with_altitude(self, fix: Fix) -> Fix:
+        """The fix with its altitude: [vehicle] alt_m, else the median SCALED_PRESSURE over the
+        rest (the IMU times mapped to arrival times, as replay maps them to tlog times)."""
+        if not uses_barometer(self.cfg):
+            return with_altitude(fix, self.cfg.vehicle, None)
+        assert self.chosen is not None and self.epoch is not None
+        t0 = self.ingest.log_time_usec(self.chosen, fix.t_start_s, self.epoch)
+        t1 = self.ingest.log_time_usec(self.chosen, fix.t_end_s, self.epoch)
+        baro = self.baro.altitude(t0, t1) if t0 is not None and t1 is not None else None
+        if t0 is not None:
+            self.baro.forget_before(t0)  # later fixes start no earlier
+        out = with_altitude(fix, self.cfg.vehicle, baro)
+        note = ""
+        if baro is None:
+            note = (
+                "no SCALED_PRESSURE from the autopilot: the fix has no altitude, so nothing that "
+                "carries one is injected; set [vehicle] alt_m or let the autopilot stream it"
+                if self.baro.samples == 0
+                else "no SCALED_PRESSURE arrived during this rest: the fix has no altitude"
+            )
+        if note and note != self._altitude_note:
+            log.warning("altitude: %s", note)
+        self._altitude_note = note
+        return out
+
     def _set_state(self, state: str) -> None:
         if state != self.state:
             # The pipeline's own StateChanged is logged (with its IMU time) in _on_event.
@@ -305,6 +372,8 @@ class LiveService:
     # --- injection -------------------------------------------------------------------------------
 
     def _note_armed(self, armed: bool) -> None:
+        if armed and self.pipeline is not None:
+            self.pipeline.note_armed()  # a rest does not survive an outage with arming in it
         if armed != self.armed:
             self.armed = armed
             log.warning("autopilot %s: %s", "armed" if armed else "disarmed",
@@ -415,6 +484,12 @@ class LiveService:
                 "sigma_horizontal_m": fix.sigma_horizontal_m,
             },
             "inject": self.injector.status(),
+            "altitude": {
+                "source": fix.alt_source if fix is not None else None,
+                "barometer_samples": self.baro.samples,
+                "note": self._altitude_note,
+            },
+            "record_tlog": self.recorder.status() if self.recorder is not None else None,
             "inject_events": list(self.inject_events),
             "zenoh": dict(self.bus.counters) if self.bus is not None else None,
         }

@@ -1,0 +1,104 @@
+"""Lost, repeated, reordered, corrupted and wildly stamped frames change nothing that matters.
+
+A simulated navigation-grade log at 200 Hz with engine vibration (a taxi, one 300 s rest, a drive-off)
+is degraded the way real links degrade telemetry (sitl_replay.degrade), replayed, and judged against
+the replay of the intact log: one rest per true rest, its span within 2 s, at least 97 % of the
+samples that arrived used, and the fix within 0.5 of its own 1-sigma, with the same validity.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.config import load_config
+from companion.replay import replay_log
+from companion.wire.reader import scan_tlog
+from sitl_replay import degrade as dg
+from sitl_replay.cli import main as sitl_main
+
+REST_S = 300.0
+TAXI_S = 5.0
+
+SCENARIOS = {
+    "random loss 1 %": [("drop_random", {"fraction": 0.01})],
+    "random loss 5 %": [("drop_random", {"fraction": 0.05})],
+    "random loss 20 %": [("drop_random", {"fraction": 0.20})],
+    "bursty loss 5 %, bursts of 20": [("drop_bursty", {"mean_loss": 0.05, "mean_burst": 20})],
+    "one 10 s outage mid-rest": [("drop_outage", {"duration_s": 10.0})],  # start: mid-rest, below
+    "1 % repeats and 1 % swaps": [("repeat_frames", {"fraction": 0.01}),
+                                  ("swap_adjacent", {"fraction": 0.01})],
+    "0.05 % of bytes flipped": [("flip_bytes", {"fraction": 0.0005})],
+    "one wild stamp": [("restamp_wild", {"count_or_fraction": 1})],
+    "1 % wild stamps": [("restamp_wild", {"count_or_fraction": 0.01})],
+}
+
+
+@pytest.fixture(scope="module")
+def intact(tmp_path_factory):
+    d = tmp_path_factory.mktemp("lossy")
+    log = d / "nav.tlog"
+    assert sitl_main(["simulate", "--out", str(log), "--config-out", str(d / "nav.toml"), "--grade",
+                      "navigation", "--duration", str(REST_S), "--rate", "200", "--vibration", "37",
+                      "--taxi", str(TAXI_S), "--drive-off", "5", "--seed", "3"]) == 0  # fmt: skip
+    cfg = load_config(d / "nav.toml")
+    truth = json.loads((d / "nav.truth.json").read_text())
+    return log, cfg, replay_log(log, cfg), truth
+
+
+def arrived_times_s(path: Path) -> np.ndarray:
+    """Distinct IMU times (s) of the CRC-valid HIGHRES_IMU frames in a log."""
+    arrays, _ = scan_tlog(path, ["HIGHRES_IMU"])
+    return np.unique(arrays["HIGHRES_IMU"]["time_usec"].astype(np.int64)) * 1e-6
+
+
+def test_the_intact_log_has_one_rest_matching_the_truth(intact):
+    _, _, result, truth = intact
+    (fix,) = result.fixes
+    (rest,) = [s for s in truth["stationary_segments"] if s["t_end_s"] - s["t_start_s"] > 60]
+    assert abs(fix.t_start_s - rest["t_start_s"]) < 2.0 and abs(fix.t_end_s - rest["t_end_s"]) < 2.0
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_a_degraded_link_gives_the_intact_fix(intact, tmp_path, name):
+    log, cfg, clean, truth = intact
+    spec = SCENARIOS[name]
+    if name.startswith("one 10 s outage"):
+        (rest,) = [s for s in truth["stationary_segments"] if s["t_end_s"] - s["t_start_s"] > 60]
+        first_usec = int.from_bytes(log.read_bytes()[:8], "big")  # the first record's stamp
+        mid_usec = (rest["tlog_start_usec"] + rest["tlog_end_usec"]) / 2
+        spec = [("drop_outage", {**spec[0][1], "start_s": (mid_usec - first_usec) * 1e-6 - 5.0})]
+    data, report = dg.degrade(log.read_bytes(), spec, seed=11)
+    bad = tmp_path / "degraded.tlog"
+    bad.write_bytes(data)
+    result = replay_log(bad, cfg)
+    (ref,) = clean.fixes
+    assert len(result.fixes) == 1, f"{name}: {len(result.fixes)} rests, {report}"
+    (fix,) = result.fixes
+    assert abs(fix.t_start_s - ref.t_start_s) <= 2.0 and abs(fix.t_end_s - ref.t_end_s) <= 2.0
+    t = arrived_times_s(bad)
+    arrived = int(np.count_nonzero((t >= fix.t_start_s) & (t <= fix.t_end_s)))
+    assert fix.samples >= 0.97 * arrived, f"{name}: used {fix.samples} of {arrived}"
+    for key, sigma in (("lat_deg", "sigma_lat_deg"), ("lon_deg", "sigma_lon_deg"),
+                       ("heading_deg", "sigma_heading_deg")):  # fmt: skip
+        d = getattr(fix, key) - getattr(ref, key)
+        d = (d + 180.0) % 360.0 - 180.0 if key == "heading_deg" else d
+        assert math.isfinite(getattr(ref, sigma)) and abs(d) <= 0.5 * getattr(ref, sigma), (name, key, d)
+    assert fix.valid == ref.valid
+    # and the summary says what the link did
+    clock = result.summary["imu_streams"][result.summary["imu_stream"]]
+    pipe = result.summary["pipeline"]
+    if name.startswith("one 10 s outage"):
+        assert pipe["outages_bridged"] == 1 and pipe["outages_ended_rest"] == 0
+    if "wild" in name:
+        assert clock["outliers"] == report["restamped"] and clock["reboots"] == 0
+    if "repeats" in name:
+        # (a pair of a frame and its own repeat swaps into the same order)
+        assert clock["duplicates"] == report["repeated"]
+        assert clock["reordered"] >= 0.9 * report["swapped_pairs"]
+    if "loss" in name:
+        assert pipe["samples_filled"] > 0
