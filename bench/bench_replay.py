@@ -3,8 +3,10 @@
 Targets (issue 4): >= 20x on a 200,000-message HIGHRES_IMU log (wall time of the whole process,
 Python start-up included) and >= 100x in messages per second on a log of a few million messages;
 peak memory of the replay process must not grow with the log. Medians of --repeats runs.
+With --baseline REV the big log is also replayed by that git revision (a temporary worktree),
+its runs interleaved with this tree's: the lossy-link work must keep the messages/s it found.
 
-    .venv/bin/python bench/bench_replay.py [--big-samples 3000000] [--repeats 3]
+    .venv/bin/python bench/bench_replay.py [--big-samples 3000000] [--repeats 3] [--baseline REV]
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import time
 from pathlib import Path
 
 from pymavlink import mavutil
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def simulate(out: Path, samples: int, rate_hz: float = 100.0) -> None:
@@ -58,12 +62,14 @@ finally:
 """
 
 
-def replay_process(path: Path) -> tuple[float, float]:
-    """Wall time (s) and peak RSS (MB) of `companion replay --json` as a separate process."""
+def replay_process(path: Path, tree: Path | None = None) -> tuple[float, float]:
+    """Wall time (s) and peak RSS (MB) of `companion replay --json` as a separate process; of the
+    companion package in ``tree`` (a checkout) instead of the installed one, if given."""
     cmd = [sys.executable, "-c", _CHILD, "replay", str(path), "--config", str(path.with_suffix(".toml")),
            "--json", "--no-progress"]
+    env = ENV if tree is None else {**ENV, "PYTHONPATH": str(tree)}
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV, text=True)
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"companion replay failed with {proc.returncode}: {proc.stderr[-500:]}")
@@ -94,6 +100,7 @@ def main() -> int:
     ap.add_argument("--small-samples", type=int, default=200_000)
     ap.add_argument("--big-samples", type=int, default=3_000_000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--baseline", metavar="REV", help="also replay the big log with this git revision")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         small, big = Path(tmp) / "small.tlog", Path(tmp) / "big.tlog"
@@ -102,7 +109,22 @@ def main() -> int:
         # the replay processes first, while this process is still small (it forks them)
         replay_process(small)  # warm the bytecode cache (untimed)
         ours_small = [replay_process(small) for _ in range(args.repeats)]
-        ours_big = [replay_process(big) for _ in range(args.repeats)]
+        base_big: list[tuple[float, float]] = []
+        if args.baseline:
+            base = Path(tmp) / "baseline"
+            subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(base),
+                            args.baseline], check=True)
+            try:
+                replay_process(small, base)  # its bytecode cache
+                ours_big = []
+                for _ in range(args.repeats):  # interleaved: both see the same machine load
+                    ours_big.append(replay_process(big))
+                    base_big.append(replay_process(big, base))
+            finally:
+                subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base)],
+                               check=False)
+        else:
+            ours_big = [replay_process(big) for _ in range(args.repeats)]
         pym = [pymavlink_parse_s(small) for _ in range(args.repeats)]
         reader_big = [reader_only_s(big) for _ in range(args.repeats)]
         n_small, n_big = frames_in(small), frames_in(big)
@@ -123,6 +145,10 @@ def main() -> int:
     print(f"ratio, 200k log, whole process vs pymavlink parse: {pym_s / small_s:.1f}x (target >= 20x)")
     print(f"ratio, big log, msgs/s vs pymavlink's:             {big_rate / pym_rate:.1f}x (target >= 100x)")
     print(f"ratio, big log, reader alone vs pymavlink's:       {n_big / reader_s / pym_rate:.1f}x")
+    if base_big:
+        base_s = statistics.median(t for t, _ in base_big)
+        print(f"ratio, big log, msgs/s of this tree vs {args.baseline}: {base_s / big_s:.2f}x (target >= 1) "
+              f"(peak {max(m for _, m in base_big):.0f} MB there)")
     print(f"medians of {args.repeats}; {os.cpu_count()} cores; machine shared, compare within this run")
     return 0
 

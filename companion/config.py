@@ -95,6 +95,7 @@ class DetectorConfig:
     max_jitter_deg_s: float = _spec(_pipe("detector_max_jitter_deg_s"), lo=1e-6, hi=1e4)
     max_jitter_m_s2: float = _spec(_pipe("detector_max_jitter_m_s2"), lo=1e-6, hi=1e4)
     edge_trim_s: float = _spec(_pipe("edge_trim_s"), lo=0.0, hi=600.0)
+    max_outage_s: float = _spec(_pipe("detector_max_outage_s"), lo=1.0, hi=86400.0)
 
 
 @dataclasses.dataclass(frozen=True)

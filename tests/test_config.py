@@ -6,7 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from companion.config import Config, ConfigError, LandmarkConfig, load_config, parse_config
+from companion.config import (
+    Config,
+    ConfigError,
+    DetectorConfig,
+    LandmarkConfig,
+    load_config,
+    parse_config,
+    pipeline_settings,
+)
 
 CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.toml"))
 
@@ -63,6 +71,7 @@ def test_default_toml_documents_every_key_with_the_real_default():
         ({"vehicle": {"baro_altitude": 1}}, "vehicle.baro_altitude: expected true or false"),
         ({"service": {"record_tlog": 3}}, "service.record_tlog: expected a string"),
         ({"imu": 3}, "imu: expected a table"),
+        ({"detector": {"max_outage_s": 0.5}}, r"detector.max_outage_s: 0.5 is outside \[1.0"),
     ],
 )
 def test_mistakes_name_the_key(doc, message):
@@ -87,3 +96,12 @@ def test_inject_modes_parse():
     cfg = parse_config({"inject": {"mode": "origin+home+gps_input"}})
     assert cfg.inject.modes == {"origin", "home", "gps_input"}
     assert parse_config({"inject": {"mode": "none"}}).inject.modes == frozenset()
+
+
+def test_every_detector_key_reaches_the_pipeline():
+    values = {f.name: (f.default * 2 if f.name != "false_alarm" else 1e-6)
+              for f in dataclasses.fields(DetectorConfig)}
+    settings = pipeline_settings(parse_config({"detector": values}))
+    for name, value in values.items():
+        key = name if name == "edge_trim_s" else f"detector_{name}"
+        assert getattr(settings, key) == pytest.approx(value), key
