@@ -87,11 +87,12 @@ def live_config(base: dict, udp_port: int, **sections: dict) -> Config:
 
 
 def run_live(
-    tlog: Path, make_config: Callable[[int], Config], *emulator_args: str, relay: dict | None = None
+    tlog: Path, make_config: Callable[[int], Config], *emulator_args: str, relay: dict | None = None,
+    on_start: Callable[[], Any] | None = None,
 ) -> tuple[list[Any], int]:
     """run_service in a thread, the emulator replaying tlog at SPEED to it (through a LossyRelay
-    with these arguments, if given); after the log ends the service is stopped. Returns (every
-    event the service observed, its exit code)."""
+    with these arguments, if given; on_start() called first, once the service listens); after the
+    log ends the service is stopped. Returns (every event the service observed, its exit code)."""
     port = free_udp_port()
     events: list[Any] = []
     stop = threading.Event()
@@ -109,6 +110,8 @@ def run_live(
         stack.callback(thread.join, 10.0)
         stack.callback(stop.set)
         assert wait_until(lambda: udp_bound(port) or result, 10.0)
+        if on_start is not None:
+            on_start()
         host, to = "127.0.0.1", port
         if relay is not None:
             host, to = stack.enter_context(LossyRelay((host, 0), (host, port), **relay)).listen_address

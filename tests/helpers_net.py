@@ -28,6 +28,25 @@ from companion.fix import Fix
 REPO = Path(__file__).resolve().parents[1]
 
 
+@contextlib.contextmanager
+def zenoh_subscriber(tcp_port: int, prefix: str) -> Iterator[list[dict]]:
+    """A Zenoh peer connected to a service listening on tcp_port: every JSON payload under
+    prefix, decoded, in arrival order."""
+    import zenoh
+
+    from companion.service.bus import BusSettings
+
+    settings = BusSettings(key_prefix=prefix, mode="peer", connect=(f"tcp/127.0.0.1:{tcp_port}",))
+    got: list[dict] = []
+    session = zenoh.open(settings.zenoh_config())
+    sub = session.declare_subscriber(f"{prefix}/**", lambda s: got.append(json.loads(s.payload.to_string())))
+    try:
+        yield got
+    finally:
+        sub.undeclare()
+        session.close()
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
     """A port on 127.0.0.1 that nothing is bound to right now (the OS picks it)."""
     with socket.socket(socket.AF_INET, kind) as s:

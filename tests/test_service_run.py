@@ -4,7 +4,6 @@ GPS_INPUT stops at the drive-off, SIGTERM, link loss and recovery, restart with 
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
@@ -16,12 +15,10 @@ import sys
 import threading
 import time
 import tomllib
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
-import zenoh
 from geographiclib.geodesic import Geodesic
 from helpers_net import (
     REPO,
@@ -33,13 +30,13 @@ from helpers_net import (
     tcp_listening,
     udp_bound,
     wait_until,
+    zenoh_subscriber,
 )
 
 from companion.config import Config, parse_config
 from companion.fix import Fix
 from companion.pipeline import FixUpdate, MotionStarted, SegmentEnded
 from companion.replay import replay_log
-from companion.service.bus import BusSettings
 from companion.service.inject import InjectEvent
 from companion.service.run import GYRO_PARAMS, PARAM_TRIES, run_service
 from companion.service.statefile import StateFile
@@ -133,20 +130,8 @@ class ServiceThread:
         return [e for e in list(self.events) if isinstance(e, kind)]
 
 
-@contextlib.contextmanager
-def subscriber(tcp_port: int) -> Iterator[list[dict]]:
-    """A Zenoh peer connected to the service: every payload under PREFIX, decoded."""
-    settings = BusSettings(key_prefix=PREFIX, mode="peer", connect=(f"tcp/127.0.0.1:{tcp_port}",))
-    got: list[dict] = []
-    session = zenoh.open(settings.zenoh_config())
-    sub = session.declare_subscriber(
-        f"{PREFIX}/**", lambda s: got.append(json.loads(s.payload.to_string()))
-    )
-    try:
-        yield got
-    finally:
-        sub.undeclare()
-        session.close()
+def subscriber(tcp_port: int):
+    return zenoh_subscriber(tcp_port, PREFIX)
 
 
 def fixes_of(payloads: list[dict]) -> list[dict]:
