@@ -28,6 +28,7 @@ CANDIDATE_STEP_US = 1_000_000  # samples of one candidate clock are at most this
 LATE_LIMIT_US = 1_000_000  # at most this far behind what was released: a late frame, not a reboot
 RECENT_RELEASED = 16  # released times remembered to tell a repeat from a late frame
 WRAP_MS = 1 << 32  # time_boot_ms is uint32: it wraps after 49.7 days
+SCALAR_MAX = 16  # batches up to this size go through push() alone
 
 
 @dataclasses.dataclass
@@ -213,6 +214,10 @@ class StreamClock:
         n = raw.shape[0]
         parts: list[Release] = []
         pending: list[tuple[int, int, int]] = []
+        if n <= SCALAR_MAX:  # the live path's few samples: numpy's overhead would dominate
+            for k, r in enumerate(raw.tolist()):
+                self._push(r, seq0 + k, pending)
+            return self._group(pending)
         p = 0
         while p < n:
             if self.established and not self.candidates and self.t_max is not None:

@@ -88,6 +88,7 @@ class GapFiller:
         self._ring = np.empty((self.history_len, 6))  # the newest samples out (real and filled)
         self._ring_pos = 0  # where the next one goes
         self._ring_size = 0
+        self._kept: list[list[float]] = []  # rows of keep_row() not yet in the ring
         self.coef: np.ndarray | None = None
         self.coef_age = 0  # samples out since the model was fitted
         self.t_last: float | None = None  # newest sample in
@@ -108,17 +109,24 @@ class GapFiller:
     @property
     def history(self) -> np.ndarray:
         """The newest samples out, oldest first (a copy)."""
+        self._write_kept()
         k, pos = self._ring_size, self._ring_pos
         if k < self.history_len:
             return self._ring[pos - k:pos].copy()
         return np.concatenate([self._ring[pos:], self._ring[:pos]])
 
-    def keep_row(self, x) -> None:
-        """One real sample out that needed no filling (the live path's usual case)."""
-        self._ring[self._ring_pos] = x
-        self._ring_pos = (self._ring_pos + 1) % self.history_len
-        self._ring_size = min(self._ring_size + 1, self.history_len)
-        self.coef_age += 1
+    def keep_row(self, x: list[float]) -> None:
+        """One real sample out that needed no filling (the live path's usual case); written to
+        the history in bulk (a numpy row assignment per sample costs more than the rest)."""
+        kept = self._kept
+        kept.append(x)
+        if len(kept) >= 64:
+            self._write_kept()
+
+    def _write_kept(self) -> None:
+        if self._kept:
+            rows, self._kept = np.array(self._kept), []
+            self._remember(rows)
 
     # ------------------------------------------------------------------ the reference
 
@@ -210,6 +218,8 @@ class GapFiller:
         self._remember(xs)
 
     def _remember(self, xs: np.ndarray) -> None:
+        if self._kept:
+            self._write_kept()
         cap, k = self.history_len, xs.shape[0]
         self.coef_age += k
         if k >= cap:

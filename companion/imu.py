@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class _Stream:
         self.key = key
         self.clock: StreamClock | None = None  # created with the first sample (us or ms)
         self.next_seq = 0  # arrival number of the next sample
-        self.held_rows: np.ndarray | None = None  # rows the clock still holds, from held_seq0 on
+        self.held_cols: _Cols | None = None  # samples the clock still holds, from held_seq0 on
         self.held_seq0 = 0
         self.counters = ClockCounters()
         self.samples = 0
@@ -181,42 +182,42 @@ class ImuIngest:
                 out.extend(self._release(stream))
         return out
 
-    def _clock(self, stream: _Stream, a: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        """Put the samples in clock order (companion.clock): (epoch, rows, t_s) runs, strictly
-        increasing in time. Rows the clock still holds (reorder window, candidates for a new
-        clock) are kept for the next chunk."""
-        ms = "time_boot_ms" in a.dtype.names
-        scale_us = 1000 if ms else 1
-        if stream.clock is None:
-            stream.clock = StreamClock(scale_us=scale_us, wraps=ms, counters=stream.counters)
-        raw = (a["time_boot_ms"] if ms else a["time_usec"]).astype(np.int64)
+    def _clock(self, stream: _Stream, raw: np.ndarray, cols: _Cols) -> list[tuple[int, _Cols, np.ndarray]]:
+        """Put the samples in clock order (companion.clock): (epoch, columns, t_s) runs, strictly
+        increasing in time. Samples the clock still holds (reorder window, candidates for a new
+        clock) are kept for the next chunk, as plain columns (a structured array's concatenation
+        costs ~50 us, too much for the live path's one-sample chunks)."""
+        clock = stream.clock
         seq0 = stream.next_seq
         stream.next_seq += raw.shape[0]
-        releases = stream.clock.feed(raw, seq0)
-        if stream.held_rows is not None:
-            rows_all, base = np.concatenate([stream.held_rows, a]), stream.held_seq0
+        releases = clock.feed(raw, seq0)
+        held = stream.held_cols
+        if held is not None:
+            cols = _Cols(*(np.concatenate([h, c]) for h, c in zip(held, cols, strict=True)))
+            base = stream.held_seq0
         else:
-            rows_all, base = a, seq0
+            base = seq0
         runs = []
         for epoch, seqs, u in releases:
             k = seqs - base
-            if k.shape[0] and k[-1] - k[0] == k.shape[0] - 1 and (np.diff(k) == 1).all():
-                rows = rows_all[int(k[0]):int(k[-1]) + 1]  # in order: a view
-            else:
-                rows = rows_all[k]
-            runs.append((epoch, rows, u * (scale_us * 1e-6)))
-        oldest = stream.clock.oldest_held()
-        stream.held_rows = None if oldest is None else rows_all[oldest - base:].copy()
+            lo, hi = int(k[0]), int(k[-1]) + 1
+            in_order = hi - lo == k.shape[0] and (k.shape[0] < 3 or (np.diff(k) == 1).all())
+            part = _Cols(*(c[lo:hi] if in_order else c[k] for c in cols))
+            runs.append((epoch, part, u * (clock.scale_us * 1e-6)))
+        oldest = clock.oldest_held()
+        stream.held_cols = None if oldest is None else _Cols(*(c[oldest - base:].copy() for c in cols))
         stream.held_seq0 = oldest if oldest is not None else stream.next_seq
         return runs
 
-    def _flush_clock(self, stream: _Stream) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        """End of input: the rows the clock still holds, in order."""
-        if stream.clock is None or stream.held_rows is None:
+    def _flush_clock(self, stream: _Stream) -> list[tuple[int, _Cols, np.ndarray]]:
+        """End of input: the samples the clock still holds, in order."""
+        held = stream.held_cols
+        if stream.clock is None or held is None:
             return []
-        runs = [(epoch, stream.held_rows[seqs - stream.held_seq0], u * (stream.clock.scale_us * 1e-6))
+        scale_s = stream.clock.scale_us * 1e-6
+        runs = [(epoch, _Cols(*(c[seqs - stream.held_seq0] for c in held)), u * scale_s)
                 for epoch, seqs, u in stream.clock.flush()]
-        stream.held_rows = None
+        stream.held_cols = None
         return runs
 
     def _ingest(self, stream: _Stream, a: np.ndarray) -> list[tuple[StreamKey, int, ImuBatch]]:
@@ -227,24 +228,29 @@ class ImuIngest:
             if n_stale:
                 stream.counters.stale += n_stale
                 a = a[~stale]
-        return self._take_runs(stream, self._clock(stream, a))
+        ms = "time_boot_ms" in a.dtype.names
+        if stream.clock is None:
+            stream.clock = StreamClock(scale_us=1000 if ms else 1, wraps=ms, counters=stream.counters)
+        raw = (a["time_boot_ms"] if ms else a["time_usec"]).astype(np.int64)
+        cols = _Cols(_acc_gyro_columns(a), a["_log_usec"].astype(np.int64), a["_pos"].astype(np.int64))
+        return self._take_runs(stream, self._clock(stream, raw, cols))
 
     def _take_runs(self, stream: _Stream, runs) -> list[tuple[StreamKey, int, ImuBatch]]:
         out = []
-        for epoch, rows, t_s in runs:
+        for epoch, cols, t_s in runs:
             if epoch != stream.cal_epoch:  # a reboot: this boot's offsets are still to be read
-                boot_pos = int(rows["_pos"][0])
+                boot_pos = int(cols.pos[0])
                 if not stream.released:  # the old boot's samples: only the old boot's offsets
                     stream.cal_until_pos = boot_pos
                     out.extend(self._release(stream))
                 stream.cal_epoch, stream.cal_since_pos, stream.cal_until_pos = epoch, boot_pos, None
                 stream.released = False
                 stream.offsets_rad_s = None
-            f, w = _acc_gyro(rows)
+            f, w = cols.x[:, :3], cols.x[:, 3:]
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
                 w *= 1e-3
                 f *= MILLI_G_M_S2
-            self._note_log_time(stream.log_map.setdefault(epoch, []), t_s, rows["_log_usec"])
+            self._note_log_time(stream.log_map.setdefault(epoch, []), t_s, cols.log_usec)
             part = (np.full(t_s.shape[0], epoch), t_s, w, f)
             if stream.released:
                 out.extend(self._emit(stream, *part))
@@ -257,6 +263,8 @@ class ImuIngest:
 
     @staticmethod
     def _note_log_time(log_map: list[tuple[float, int]], t_s: np.ndarray, log_usec: np.ndarray) -> None:
+        if log_map and math.floor(t_s[-1]) <= math.floor(log_map[-1][0]):
+            return  # still the second of the last mark (the live path's usual case)
         last = math.floor(log_map[-1][0]) if log_map else math.floor(t_s[0]) - 1
         # one pair a second of IMU time: enough to place a segment in the tlog's time
         marks = np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
@@ -315,8 +323,17 @@ class ImuIngest:
 _ACC_GYRO = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")
 
 
-def _acc_gyro(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(acc, gyro) as (n, 3) float64 views of one fresh (n, 6) array.
+class _Cols(NamedTuple):
+    """What the ingestion keeps of IMU rows: (n, 6) float64 acc then gyro (the message's units),
+    tlog time (us) and byte position."""
+
+    x: np.ndarray
+    log_usec: np.ndarray
+    pos: np.ndarray
+
+
+def _acc_gyro_columns(rows: np.ndarray) -> np.ndarray:
+    """acc and gyro as one fresh (n, 6) float64 array.
 
     Every IMU message has the six fields side by side with one type: read them as one strided
     (n, 6) view and convert in a single pass (field by field as a fallback)."""
@@ -332,7 +349,7 @@ def _acc_gyro(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = np.empty((rows.shape[0], 6))
         for j, name in enumerate(_ACC_GYRO):
             x[:, j] = rows[name]
-    return x[:, :3], x[:, 3:]
+    return x
 
 
 def _distinct(values: np.ndarray) -> list[int]:

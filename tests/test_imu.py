@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from companion.imu import IMU_NAMES, ImuIngest, _acc_gyro, best_stream, offset_param_names
+from companion.imu import IMU_NAMES, ImuIngest, _acc_gyro_columns, best_stream, offset_param_names
 from companion.wire.reader import decoded_dtype
 
 
@@ -191,7 +191,6 @@ def test_acc_gyro_columns_equal_field_by_field(message):
         kind = rows.dtype.fields[name][0]
         rows[name] = rng.normal(size=7) * 100 if kind.kind == "f" else rng.integers(-3000, 3000, 7)
     for view in (rows, rows[::2], rows[:0]):  # contiguous (one strided pass), strided, empty
-        acc, gyro = _acc_gyro(view)
+        got = _acc_gyro_columns(view)
         want = np.stack([view[n].astype(np.float64) for n in names], axis=1)
-        assert acc.shape == gyro.shape == (len(view), 3)
-        assert np.array_equal(acc, want[:, :3]) and np.array_equal(gyro, want[:, 3:])
+        assert got.shape == (len(view), 6) and np.array_equal(got, want)
