@@ -308,6 +308,13 @@ class ImuIngest:
             )))
         return out
 
+    def newest_time_s(self, key: StreamKey) -> float | None:
+        """IMU time (s) of the newest sample of stream key taken in so far (held ones included)."""
+        stream = self.streams.get(key)
+        if stream is None or stream.clock is None or stream.clock.t_max is None:
+            return None
+        return stream.clock.t_max * (stream.clock.scale_us * 1e-6)
+
     def log_time_usec(self, key: StreamKey, t_s: float, epoch: int = 0) -> int | None:
         """The tlog time of IMU time t_s of stream key in a clock epoch (nearest once-a-second mark)."""
         marks = self.streams[key].log_map.get(epoch, [])

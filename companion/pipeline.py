@@ -35,6 +35,7 @@ LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks 
 # An outage the rest survives: the chance that the means before and after, at rest, disagree by
 # chance and end it anyway (per outage; a false alarm only starts a new rest).
 OUTAGE_FALSE_ALARM = 1e-3
+ARMED_REPORTS_KEPT = 64  # arming reports remembered for the outage tests (live: one a second)
 
 
 def sorted_median(values: np.ndarray) -> float:
@@ -459,7 +460,7 @@ class _Segment:
 class _OutageCheck:
     """An outage inside a rest, until the samples after it are in (Pipeline._gap)."""
 
-    __slots__ = ("armed", "first", "pre", "state", "t_end_s", "t_start_s")
+    __slots__ = ("first", "pre", "state", "t_end_s", "t_start_s")
 
     def __init__(self, first: int, t_start_s: float, t_end_s: float, pre: SegmentSummary | None,
                  state: str):
@@ -468,7 +469,6 @@ class _OutageCheck:
         self.t_end_s = t_end_s
         self.pre = pre  # the segment's statistics before it (None: too short to test against)
         self.state = state  # the pipeline state before it, restored when the test passes
-        self.armed = False
 
 
 class _Run:
@@ -525,6 +525,7 @@ class Pipeline:
         self._note = ""
         self._t_last: float | None = None  # newest sample through the detector
         self._t_in: float | None = None  # newest sample taken in (the gap filler may hold some)
+        self._armed_times: list[float] = []  # IMU times of the latest arming reports
         self._pre = _Rows()
         self._run: _Run | None = None
         self.last_fix: Fix | None = None
@@ -751,11 +752,14 @@ class Pipeline:
         self._set_state("checking", t_next, events)
         return True
 
-    def note_armed(self) -> None:
-        """The autopilot reported itself armed: a pending outage test fails (it may have moved)."""
-        run = self._run
-        if run is not None and run.seg is not None and run.seg.check is not None:
-            run.seg.check.armed = True
+    def note_armed(self, imu_time_s: float) -> None:
+        """The autopilot reported itself armed when the newest IMU sample taken in had time
+        imu_time_s: the test of an outage that began at that sample fails (the vehicle may have
+        moved), whichever of the heartbeat and the samples after the outage is processed first."""
+        times = self._armed_times
+        times.append(imu_time_s)
+        if len(times) > ARMED_REPORTS_KEPT:
+            del times[:-ARMED_REPORTS_KEPT]
 
     def _check_rows_left(self, run: _Run) -> int | None:
         seg = run.seg
@@ -771,7 +775,8 @@ class Pipeline:
         check = seg.check
         seg.check = None
         stat = math.inf
-        if check.pre is not None and not check.armed:
+        armed = any(check.t_start_s <= t <= check.t_end_s for t in self._armed_times)
+        if check.pre is not None and not armed:
             skip = check.first - seg.transferred
             _, ww, ff, _ = seg.fifo.peek(skip, run.check_rows)
             stat = outage_statistic(check.pre, ww, ff)

@@ -21,10 +21,11 @@ from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
 from companion.pipeline import FixUpdate, Pipeline, PipelineCounters, sorted_median
+from companion.wire.heartbeat import armed_positions
 from companion.wire.reader import Counters, read_tlog_ahead
 
 GNSS_NAMES = frozenset({"GPS_RAW_INT", "GLOBAL_POSITION_INT"})
-WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE", "SCALED_PRESSURE"}
+WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE", "SCALED_PRESSURE", "HEARTBEAT"}
 
 
 @dataclasses.dataclass
@@ -97,6 +98,28 @@ def _with_altitude(fix: Fix, cfg: Config, ingest: ImuIngest, key: StreamKey, epo
     return with_altitude(fix, cfg.vehicle, baro)
 
 
+def _armed_imu_times_s(imu: np.ndarray, armed_pos: np.ndarray,
+                       settings) -> dict[tuple[int, int], list[float]]:
+    """Per sender (sysid, compid) of one IMU message: the IMU time (s) of the sample before each
+    arming heartbeat that came while that stream was silent for longer than detector_settle_s (or
+    at the end of the chunk): what the live service would note at that heartbeat."""
+    out: dict[tuple[int, int], list[float]] = {}
+    clock = "time_boot_ms" if "time_boot_ms" in imu.dtype.names else "time_usec"
+    scale = 1e-3 if clock == "time_boot_ms" else 1e-6
+    sender = imu["_sysid"].astype(np.int64) * 256 + imu["_compid"]
+    for key in np.unique(sender).tolist():
+        mine = imu[sender == key]
+        t = mine[clock].astype(np.float64) * scale
+        i = np.searchsorted(mine["_pos"], armed_pos) - 1
+        ok = i >= 0
+        nxt = np.minimum(i + 1, t.shape[0] - 1)
+        silent = (i + 1 >= t.shape[0]) | (t[nxt] - t[np.maximum(i, 0)] > settings.detector_settle_s)
+        times = sorted(set(t[i[ok & silent]].tolist()))
+        if times:
+            out[divmod(key, 256)] = times
+    return out
+
+
 def gnss_error(fix: Fix, ref: tuple[float, float, float, int]) -> dict[str, Any]:
     """Error of a fix against a GNSS reference: north/east metres and in reported sigmas."""
     lat, lon, _, count = ref
@@ -165,6 +188,7 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
     active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
     finals: dict[StreamKey, list[tuple[int, Fix]]] = {}  # (clock epoch, fix)
     done: dict[StreamKey, PipelineCounters] = {}  # per stream, all its pipelines together
+    armed: dict[tuple[str, int, int], list[float]] = {}  # (message, sender): arming in a gap, IMU s
     gnss = _Gnss()
     baros: dict[tuple[int, int], BaroLog] = {}
     counters = Counters()
@@ -184,6 +208,8 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
                     take(key, current[0], current[1].finish())
                     done[key] = current[1].counters.plus(done.get(key))
                 current = active[key] = (epoch, Pipeline(settings))
+            for t_s in armed.pop((key.message, key.sysid, key.compid), ()):
+                current[1].note_armed(t_s)
             take(key, epoch, current[1].feed(batch))
 
     for batch in read_tlog_ahead(path, names=WANTED):
@@ -191,6 +217,11 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
         arrays = batch.arrays()
         gnss.take(arrays)
         _take_baro(baros, arrays)
+        armed_pos = armed_positions(arrays.get("HEARTBEAT"), ingest.system_id)
+        if armed_pos.size:  # arming in an outage ends the rest: noted on each stream's IMU clock
+            for name in IMU_NAMES & arrays.keys():
+                for sender, times in _armed_imu_times_s(arrays[name], armed_pos, settings).items():
+                    armed.setdefault((name, *sender), []).extend(times)
         run(ingest.feed(arrays))
         bar.update(counters.bytes_total)
     run(ingest.finish())

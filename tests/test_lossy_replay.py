@@ -17,6 +17,7 @@ import pytest
 
 from companion.config import load_config
 from companion.replay import replay_log
+from companion.wire.frames import Stream, encode_tlog
 from companion.wire.reader import scan_tlog
 from sitl_replay import degrade as dg
 from sitl_replay.cli import main as sitl_main
@@ -102,3 +103,27 @@ def test_a_degraded_link_gives_the_intact_fix(intact, tmp_path, name):
         assert clock["reordered"] >= 0.9 * report["swapped_pairs"]
     if "loss" in name:
         assert pipe["samples_filled"] > 0
+
+
+def test_an_outage_with_arming_reported_in_it_ends_the_rest(intact, tmp_path):
+    """The same 10 s outage, but the autopilot's heartbeats in it say armed: the vehicle may
+    have moved, the rest ends at the outage and a new one begins after it."""
+    log, cfg, _, truth = intact
+    (rest,) = [s for s in truth["stationary_segments"] if s["t_end_s"] - s["t_start_s"] > 60]
+    records = dg.split_records(log.read_bytes())
+    mid_usec = (rest["tlog_start_usec"] + rest["tlog_end_usec"]) // 2
+    lo, hi = mid_usec - 5_000_000, mid_usec + 5_000_000
+    kept = [r for r in records if not (lo <= r[0] < hi and dg.frame_name(r[1]) == "HIGHRES_IMU")]
+    usec = np.arange(lo + 500_000, hi, 1_000_000, dtype=np.int64)
+    armed = Stream("HEARTBEAT", usec, {"type": 2, "autopilot": 3, "base_mode": 128 | 1, "system_status": 4,
+                                        "mavlink_version": 3})  # fmt: skip
+    extra = dg.split_records(encode_tlog([armed]))
+    bad = tmp_path / "armed.tlog"
+    bad.write_bytes(dg.join_records(sorted(kept + extra, key=lambda r: r[0])))
+    result = replay_log(bad, cfg)
+    assert result.summary["pipeline"]["outages_ended_rest"] == 1
+    first, second = result.fixes
+    to_imu_s = rest["t_start_s"] - rest["tlog_start_usec"] * 1e-6  # IMU time - tlog time
+    assert first.t_end_s <= lo * 1e-6 + to_imu_s + 0.01  # the samples before the outage only
+    assert second.t_start_s >= hi * 1e-6 + to_imu_s  # and a new rest after it
+    # without the arming, the same outage is bridged (test_a_degraded_link_gives_the_intact_fix)

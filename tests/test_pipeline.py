@@ -279,6 +279,13 @@ def test_outages_are_bridged_at_rest_up_to_max_outage_and_a_backwards_clock_ends
     states = [(e.state, e.t_s) for e in of(events, StateChanged)]
     assert ("checking", t[3000]) in states and states[-2][0] == "fixed"
     assert of(events, SegmentEnded)[0].samples_used == pytest.approx(t.shape[0] - 200, abs=300)
+    # arming reported while the stream was silent (noted at the newest sample then): a new rest;
+    # arming reported at another time changes nothing
+    for armed_at, causes in ((t[2999], ["outage", "end of log"]), (t[2000], ["end of log"])):
+        p = Pipeline(cfg)
+        p.note_armed(float(armed_at))
+        events = p.feed(ImuBatch(t, w, f)) + p.finish()
+        assert [e.cause for e in of(events, SegmentEnded)] == causes
     t2 = t.copy()
     t2[4000:] -= 30.0  # the autopilot rebooted: its clock restarted
     p, events = run(cfg, t2, w, f)

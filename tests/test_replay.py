@@ -339,8 +339,11 @@ def test_replay_copes_with_a_copy_of_the_real_log_with_no_config(tmp_path):
 
 def test_nested_comparison_catches_a_real_change_and_forgives_last_bits():
     want = [json.loads(line) for line in GOLDEN.read_text().splitlines()]
-    last_bits = json.loads(json.dumps(want).replace("1.4014611363069864", "1.4014611362381655"))
+    value = want[-1]["gnss_errors"][0]["error_sigmas"]
+    last_bits = json.loads(json.dumps(want))
+    last_bits[-1]["gnss_errors"][0]["error_sigmas"] = value * (1 + 5e-11)  # another BLAS
     assert_close_nested(last_bits, want)
-    changed = json.loads(json.dumps(want).replace("1.4014611363069864", "1.4015"))
+    changed = json.loads(json.dumps(want))
+    changed[-1]["gnss_errors"][0]["error_sigmas"] = value * (1 + 1e-4)
     with pytest.raises(AssertionError, match=r"error_sigmas"):
         assert_close_nested(changed, want)

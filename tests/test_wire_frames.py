@@ -337,3 +337,16 @@ def test_encode_is_vectorised_over_large_streams():
     assert (msg.time_boot_ms, msg.zacc, msg.zmag) == (n - 1, -1000, -7)
     assert msg.get_seq() == (n - 1) % 256
     assert int.from_bytes(data[-flen - 8 : -flen], "big") == n - 1
+
+
+def test_heartbeat_numbers_are_pymavlinks():
+    from pymavlink.dialects.v20 import common as mav
+
+    from companion.wire import heartbeat
+
+    assert heartbeat.MAV_AUTOPILOT_INVALID == mav.MAV_AUTOPILOT_INVALID
+    assert heartbeat.MAV_MODE_FLAG_SAFETY_ARMED == mav.MAV_MODE_FLAG_SAFETY_ARMED
+    assert {
+        mav.MAV_TYPE_GCS, mav.MAV_TYPE_GIMBAL, mav.MAV_TYPE_ADSB, mav.MAV_TYPE_ONBOARD_CONTROLLER,
+        mav.MAV_TYPE_CAMERA, mav.MAV_TYPE_ANTENNA_TRACKER,
+    } == heartbeat.NON_VEHICLE_TYPES  # fmt: skip

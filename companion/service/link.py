@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.service.record import TlogRecorder
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
+from companion.wire.heartbeat import is_autopilot
 from companion.wire.reader import Batch, StreamParser, decoded_dtype
 
 log = logging.getLogger(__name__)
@@ -48,17 +49,6 @@ IMU_MESSAGE_IDS = {
 # imu.message = "auto": ask for the float stream and the integer fallbacks, the pipeline picks.
 AUTO_IMU_MESSAGES = ("HIGHRES_IMU", "RAW_IMU", "SCALED_IMU2")
 
-# HEARTBEAT types that are never the autopilot (pymavlink mavfile.probably_vehicle_heartbeat).
-NON_VEHICLE_TYPES = frozenset(
-    {
-        mavlink2.MAV_TYPE_GCS,
-        mavlink2.MAV_TYPE_GIMBAL,
-        mavlink2.MAV_TYPE_ADSB,
-        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
-        mavlink2.MAV_TYPE_CAMERA,
-        mavlink2.MAV_TYPE_ANTENNA_TRACKER,
-    }
-)
 
 _URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
 _MAX_POLL_BYTES = 1 << 20  # parse early rather than hold more than this
@@ -218,7 +208,7 @@ class AutopilotLink(Protocol):
 
 
 def _heartbeat_is_autopilot(msg: Any) -> bool:
-    return msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID and msg.type not in NON_VEHICLE_TYPES
+    return is_autopilot(msg.autopilot, msg.type)
 
 
 @dataclass

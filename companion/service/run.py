@@ -38,6 +38,7 @@ from companion.service.inject import InjectEvent, Injector, InjectOutput, Inject
 from companion.service.link import AutopilotLink, LinkError, LinkSettings, MavlinkLink
 from companion.service.record import TlogRecorder
 from companion.service.statefile import StateFile
+from companion.wire.heartbeat import MAV_MODE_FLAG_SAFETY_ARMED
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +65,6 @@ GYRO_PARAMS = (
 BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
 HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
 REST_STATES = frozenset({"collecting", "fixed"})
-MAV_MODE_FLAG_SAFETY_ARMED = 128  # HEARTBEAT base_mode bit (common.xml MAV_MODE_FLAG)
 WANTED = IMU_NAMES | {"PARAM_VALUE"}
 # Autopilot messages the injector understands (it ignores the others, STATUSTEXT included).
 INJECTOR_MESSAGES = frozenset({"COMMAND_ACK", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "STATUSTEXT"})
@@ -372,8 +372,9 @@ class LiveService:
     # --- injection -------------------------------------------------------------------------------
 
     def _note_armed(self, armed: bool) -> None:
-        if armed and self.pipeline is not None:
-            self.pipeline.note_armed()  # a rest does not survive an outage with arming in it
+        newest_s = self.ingest.newest_time_s(self.chosen) if self.chosen is not None else None
+        if armed and self.pipeline is not None and newest_s is not None:
+            self.pipeline.note_armed(newest_s)  # a rest does not survive an outage with arming in it
         if armed != self.armed:
             self.armed = armed
             log.warning("autopilot %s: %s", "armed" if armed else "disarmed",
