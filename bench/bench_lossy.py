@@ -85,10 +85,11 @@ def replay_table(work: Path, rest_s: float) -> None:
         t = np.unique(arrays["HIGHRES_IMU"]["time_usec"].astype(np.int64)) * 1e-6
         arrived = np.count_nonzero((t >= fix.t_start_s) & (t <= fix.t_end_s))
         span = max(abs(fix.t_start_s - ref.t_start_s), abs(fix.t_end_s - ref.t_end_s))
-        d = [(getattr(fix, k) - getattr(ref, k)) / getattr(ref, s) for k, s in
-             (("lat_deg", "sigma_lat_deg"), ("lon_deg", "sigma_lon_deg"), ("heading_deg", "sigma_heading_deg"))]
+        keys = (("lat_deg", "sigma_lat_deg"), ("lon_deg", "sigma_lon_deg"),
+                ("heading_deg", "sigma_heading_deg"))
+        d = [(getattr(fix, k) - getattr(ref, k)) / getattr(ref, s) for k, s in keys]
         print(f"{name:32} {1:>5} {span:>7.2f} {100 * fix.samples / arrived:>7.2f} {d[0]:>7.3f} {d[1]:>7.3f} "
-              f"{d[2]:>7.3f} {str(fix.valid == ref.valid):>5} {took:>5.2f}")
+              f"{d[2]:>7.3f} {fix.valid == ref.valid!s:>5} {took:>5.2f}")
 
 
 def free_udp_port() -> int:

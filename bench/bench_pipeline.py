@@ -27,7 +27,8 @@ import numpy as np
 from companion import stationarity
 from companion.nav.constants import DEG_PER_H_TO_RAD_S, earth_rate_ned_rad_s
 from companion.nav.rotation import dcm_body_to_ned
-from companion.pipeline import ImuBatch, Pipeline, PipelineSettings
+from companion.pipeline import ImuBatch, Pipeline
+from companion.settings import EstimateSettings, PipelineSettings
 from companion.stationarity import chi2_isf, trapezoid_weights
 from sitl_replay.grades import grade
 from sitl_replay.imu import simulate
@@ -53,8 +54,8 @@ def stream(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t, w, f
 
 
-SETTINGS = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025, min_rest_s=30.0,
-                            update_interval_s=5.0)
+SETTINGS = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025,
+                            estimate=EstimateSettings(min_rest_s=30.0, update_interval_s=5.0))
 
 
 # companion replay reports each rest's final fix only (refined fixes are for the live service)
@@ -138,7 +139,7 @@ def main() -> None:
         print(f"  Pipeline.feed, batches of {size:>6}: {n / spent:12,.0f} samples/s  "
               f"{results[size]:7.2f} us/sample  ({runs[0][1]} fixes)")
 
-    m = round(0.5 * SETTINGS.detector_window_s * RATE_HZ)
+    m = round(0.5 * SETTINGS.detector.window_s * RATE_HZ)
     k = min(args.naive_samples, n)
     naive = statistics.median(naive_shoe(t[:k], w[:k], f[:k], m) for _ in range(args.repeats))
     naive_us = naive / k * 1e6

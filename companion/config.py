@@ -14,9 +14,9 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from companion.nav import LATITUDE_METHODS, LONGITUDE_METHODS, Landmark
+from companion.nav import Landmark
 from companion.nav.longitude import DEFAULT_MAX_RANGE_M
-from companion.pipeline import PipelineSettings
+from companion.settings import DetectorSettings, EstimateSettings, PipelineSettings, check_field, spec
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 
 IMU_MESSAGES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
@@ -27,97 +27,55 @@ class ConfigError(ValueError):
     """A configuration problem, in one line that names the key."""
 
 
-def _spec(default: Any = dataclasses.MISSING, *, lo=None, hi=None, choices=None, doc: str = ""):
-    meta = {"lo": lo, "hi": hi, "choices": choices, "doc": doc}
-    return dataclasses.field(default=default, metadata=meta)
-
-
 @dataclasses.dataclass(frozen=True)
 class ImuConfig:
-    message: str = _spec("auto", choices=IMU_MESSAGES, doc="IMU stream to use; auto = best present")
-    gyro_bias_deg_h: float | None = _spec(
+    message: str = spec("auto", choices=IMU_MESSAGES, doc="IMU stream to use; auto = best present")
+    gyro_bias_deg_h: float | None = spec(
         None, lo=0.0, hi=1e6, doc="1-sigma residual gyro bias; unset = consumer MEMS"
     )
-    accel_bias_mg: float | None = _spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias")
-    system_id: int | None = _spec(None, lo=1, hi=255, doc="only this autopilot's IMU; unset = first seen")
-    add_back_gyro_offsets: bool = _spec(True, doc="add INS_GYROFFS_* back when INS_GYR_CAL=1")
+    accel_bias_mg: float | None = spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias")
+    system_id: int | None = spec(None, lo=1, hi=255, doc="only this autopilot's IMU; unset = first seen")
+    add_back_gyro_offsets: bool = spec(True, doc="add INS_GYROFFS_* back when INS_GYR_CAL=1")
 
 
 @dataclasses.dataclass(frozen=True)
 class LandmarkConfig:
-    name: str = _spec()
-    lat_deg: float = _spec(lo=-90.0, hi=90.0)
-    lon_deg: float = _spec(lo=-180.0, hi=360.0)
-    bearing_deg: float = _spec(lo=-360.0, hi=360.0, doc="clockwise from the vehicle's heading")
-    sigma_bearing_deg: float = _spec(lo=0.0, hi=180.0)
-    alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0)
-    max_range_m: float = _spec(DEFAULT_MAX_RANGE_M, lo=100.0, hi=2e6, doc="visual range: not farther")
+    name: str = spec()
+    lat_deg: float = spec(lo=-90.0, hi=90.0)
+    lon_deg: float = spec(lo=-180.0, hi=360.0)
+    bearing_deg: float = spec(lo=-360.0, hi=360.0, doc="clockwise from the vehicle's heading")
+    sigma_bearing_deg: float = spec(lo=0.0, hi=180.0)
+    alt_m: float | None = spec(None, lo=-500.0, hi=9000.0)
+    max_range_m: float = spec(DEFAULT_MAX_RANGE_M, lo=100.0, hi=2e6, doc="visual range: not farther")
 
 
 @dataclasses.dataclass(frozen=True)
 class VehicleConfig:
-    alt_m: float | None = _spec(None, lo=-500.0, hi=9000.0, doc="site altitude AMSL (m) for the fix")
-    sigma_alt_m: float = _spec(30.0, lo=0.01, hi=10000.0, doc="1-sigma of alt_m: GPS_INPUT vert_accuracy")
-    baro_altitude: bool = _spec(True, doc="without alt_m: ISA altitude from SCALED_PRESSURE")
-
-
-def _pipe(name: str):
-    """The pipeline's own default for a setting: one source of truth for both."""
-    return _PIPELINE_DEFAULTS[name]
-
-
-_PIPELINE_DEFAULTS = {f.name: f.default for f in dataclasses.fields(PipelineSettings)}
-
-
-@dataclasses.dataclass(frozen=True)
-class EstimateConfig:
-    lat_method: str = _spec(_pipe("lat_method"), choices=LATITUDE_METHODS)
-    lon_method: str = _spec(_pipe("lon_method"), choices=LONGITUDE_METHODS)
-    min_rest_s: float = _spec(_pipe("min_rest_s"), lo=1.0, hi=86400.0)
-    update_interval_s: float = _spec(_pipe("update_interval_s"), lo=0.1, hi=3600.0)
-    min_rate_hz: float = _spec(_pipe("min_rate_hz"), lo=0.1, hi=10000.0)
-    max_gap_periods: float = _spec(_pipe("max_gap_periods"), lo=1.5, hi=1e6)
-    taper_s: float = _spec(_pipe("taper_s"), lo=0.0, hi=600.0)
-    batch_block_s: float = _spec(_pipe("batch_block_s"), lo=0.01, hi=3600.0)
-    batch_max_blocks: int = _spec(_pipe("batch_max_blocks"), lo=16, hi=100000)
-
-
-@dataclasses.dataclass(frozen=True)
-class DetectorConfig:
-    """Stationarity detector knobs: PipelineSettings.detector_<name> (and edge_trim_s)."""
-
-    window_s: float = _spec(_pipe("detector_window_s"), lo=1e-3, hi=60.0)
-    block_s: float = _spec(_pipe("detector_block_s"), lo=1e-3, hi=60.0)
-    settle_s: float = _spec(_pipe("detector_settle_s"), lo=1e-3, hi=600.0)
-    reference_s: float = _spec(_pipe("detector_reference_s"), lo=1.0, hi=86400.0)
-    false_alarm: float = _spec(_pipe("detector_false_alarm"), lo=1e-300, hi=0.49)
-    max_rate_deg_s: float = _spec(_pipe("detector_max_rate_deg_s"), lo=1e-6, hi=1e4)
-    max_jitter_deg_s: float = _spec(_pipe("detector_max_jitter_deg_s"), lo=1e-6, hi=1e4)
-    max_jitter_m_s2: float = _spec(_pipe("detector_max_jitter_m_s2"), lo=1e-6, hi=1e4)
-    edge_trim_s: float = _spec(_pipe("edge_trim_s"), lo=0.0, hi=600.0)
-    max_outage_s: float = _spec(_pipe("detector_max_outage_s"), lo=1.0, hi=86400.0)
+    alt_m: float | None = spec(None, lo=-500.0, hi=9000.0, doc="site altitude AMSL (m) for the fix")
+    sigma_alt_m: float = spec(30.0, lo=0.01, hi=10000.0, doc="1-sigma of alt_m: GPS_INPUT vert_accuracy")
+    baro_altitude: bool = spec(True, doc="without alt_m: ISA altitude from SCALED_PRESSURE")
 
 
 @dataclasses.dataclass(frozen=True)
 class MavlinkConfig:
-    url: str = _spec("udpin:127.0.0.1:14550", doc="pymavlink connection string")
-    source_system: int = _spec(1, lo=1, hi=255)
-    source_component: int = _spec(191, lo=1, hi=255, doc="MAV_COMP_ID_ONBOARD_COMPUTER")
-    target_system: int | None = _spec(None, lo=1, hi=255, doc="autopilot to listen to; unset = first")
-    target_component: int | None = _spec(None, lo=1, hi=255)
-    signing_key_hex: str | None = _spec(None, doc="64 hex digits: MAVLink 2 signing key")
-    link_timeout_s: float = _spec(3.0, lo=0.5, hi=600.0)
-    imu_rate_hz: float = _spec(50.0, lo=1.0, hi=2000.0, doc="rate asked with SET_MESSAGE_INTERVAL")
+    url: str = spec("udpin:127.0.0.1:14550", doc="pymavlink connection string")
+    source_system: int = spec(1, lo=1, hi=255)
+    source_component: int = spec(191, lo=1, hi=255, doc="MAV_COMP_ID_ONBOARD_COMPUTER")
+    target_system: int | None = spec(None, lo=1, hi=255, doc="autopilot to listen to; unset = first")
+    target_component: int | None = spec(None, lo=1, hi=255)
+    signing_key_hex: str | None = spec(None, doc="64 hex digits: MAVLink 2 signing key")
+    link_timeout_s: float = spec(3.0, lo=0.5, hi=600.0)
+    imu_rate_hz: float = spec(50.0, lo=1.0, hi=2000.0, doc="rate asked with SET_MESSAGE_INTERVAL")
 
 
 @dataclasses.dataclass(frozen=True)
 class InjectConfig:
-    mode: str = _spec("origin+home", doc="origin, home, gps_input, external_position joined by +, or none")
-    max_sigma_m: float = _spec(5000.0, lo=0.0, hi=1e7, doc="never inject a fix less certain than this")
-    gps_input_rate_hz: float = _spec(5.0, lo=1.0, hi=50.0)
-    accuracy_scale: float = _spec(1.0, lo=1.0, hi=1e3, doc="report accuracy x this (never below 1)")
-    satellites_visible: int = _spec(10, lo=0, hi=255, doc="GPS_INPUT satellite count (none are used)")
-    origin_wait_s: float = _spec(0.0, lo=0.0, hi=86400.0, doc="rest after the first good fix, before origin")
+    mode: str = spec("origin+home", doc="origin, home, gps_input, external_position joined by +, or none")
+    max_sigma_m: float = spec(5000.0, lo=0.0, hi=1e7, doc="never inject a fix less certain than this")
+    gps_input_rate_hz: float = spec(5.0, lo=1.0, hi=50.0)
+    accuracy_scale: float = spec(1.0, lo=1.0, hi=1e3, doc="report accuracy x this (never below 1)")
+    satellites_visible: int = spec(10, lo=0, hi=255, doc="GPS_INPUT satellite count (none are used)")
+    origin_wait_s: float = spec(0.0, lo=0.0, hi=86400.0, doc="rest after the first good fix, before origin")
 
     @property
     def modes(self) -> frozenset[str]:
@@ -126,19 +84,19 @@ class InjectConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ZenohConfig:
-    enabled: bool = _spec(True)
-    key_prefix: str = _spec("companion/vehicle1")
-    mode: str = _spec("peer", choices=("peer", "client", "router"))
-    connect: tuple[str, ...] = _spec(())
-    listen: tuple[str, ...] = _spec(())
-    multicast_scouting: bool = _spec(False, doc="off by default: explicit endpoints only")
+    enabled: bool = spec(True)
+    key_prefix: str = spec("companion/vehicle1")
+    mode: str = spec("peer", choices=("peer", "client", "router"))
+    connect: tuple[str, ...] = spec(())
+    listen: tuple[str, ...] = spec(())
+    multicast_scouting: bool = spec(False, doc="off by default: explicit endpoints only")
 
 
 @dataclasses.dataclass(frozen=True)
 class ServiceConfig:
-    state_file: str | None = _spec(None, doc="last valid fix, written atomically; unset = none")
-    record_tlog: str | None = _spec(None, doc="tlog of every frame received (truncated); unset = none")
-    status_interval_s: float = _spec(1.0, lo=0.1, hi=60.0)
+    state_file: str | None = spec(None, doc="last valid fix, written atomically; unset = none")
+    record_tlog: str | None = spec(None, doc="tlog of every frame received (truncated); unset = none")
+    status_interval_s: float = spec(1.0, lo=0.1, hi=60.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,8 +104,8 @@ class Config:
     imu: ImuConfig = dataclasses.field(default_factory=ImuConfig)
     landmark: tuple[LandmarkConfig, ...] = ()
     vehicle: VehicleConfig = dataclasses.field(default_factory=VehicleConfig)
-    estimate: EstimateConfig = dataclasses.field(default_factory=EstimateConfig)
-    detector: DetectorConfig = dataclasses.field(default_factory=DetectorConfig)
+    estimate: EstimateSettings = dataclasses.field(default_factory=EstimateSettings)
+    detector: DetectorSettings = dataclasses.field(default_factory=DetectorSettings)
     mavlink: MavlinkConfig = dataclasses.field(default_factory=MavlinkConfig)
     inject: InjectConfig = dataclasses.field(default_factory=InjectConfig)
     zenoh: ZenohConfig = dataclasses.field(default_factory=ZenohConfig)
@@ -208,13 +166,15 @@ def _build(cls, table: Any, path: str):
                 raise ConfigError(f"{key}: required")
             continue
         value = _coerce(table[name], hints[name], key)
-        lo, hi, choices = f.metadata.get("lo"), f.metadata.get("hi"), f.metadata.get("choices")
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ConfigError(f"{key}: {value!r} is outside [{lo}, {hi}]")
-        if choices is not None and value not in choices:
-            raise ConfigError(f"{key}: {value!r} is not one of {', '.join(choices)}")
+        try:
+            check_field(value, f, key)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         kwargs[name] = value
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:  # a rule across fields (the settings classes check their own)
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def _check_semantics(cfg: Config) -> None:
@@ -276,12 +236,7 @@ def load_config(path: str | Path | None) -> Config:
 
 
 def pipeline_settings(cfg: Config) -> PipelineSettings:
-    """The pipeline's settings from a config: radians for the nav code, the rest by name."""
-    det = {
-        ("edge_trim_s" if f.name == "edge_trim_s" else f"detector_{f.name}"): getattr(cfg.detector, f.name)
-        for f in dataclasses.fields(DetectorConfig)
-    }
-    est = {f.name: getattr(cfg.estimate, f.name) for f in dataclasses.fields(EstimateConfig)}
+    """The pipeline's settings from a config: the landmarks in radians, the sections as they are."""
     landmarks = tuple(
         Landmark(lm.name, math.radians(lm.lat_deg), math.radians(lm.lon_deg), math.radians(lm.bearing_deg),
                  math.radians(lm.sigma_bearing_deg), lm.max_range_m)
@@ -293,6 +248,6 @@ def pipeline_settings(cfg: Config) -> PipelineSettings:
         landmarks=landmarks,
         alt_m=cfg.vehicle.alt_m,
         max_sigma_m=cfg.inject.max_sigma_m,
-        **est,
-        **det,
+        estimate=cfg.estimate,
+        detector=cfg.detector,
     )

@@ -7,7 +7,7 @@ The covariance adds what the data cannot show (residual bias, int16 truncation) 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,9 +20,7 @@ from companion.nav.constants import (
 )
 from companion.nav.solution import FixSolution, solve_fix
 from companion.segment import SegmentSummary
-
-if TYPE_CHECKING:
-    from companion.pipeline import PipelineSettings
+from companion.settings import PipelineSettings
 
 # Fail safe when the datasheet values are not configured (DESIGN.md): assume consumer MEMS.
 UNKNOWN_GYRO_BIAS_DEG_H = 180.0  # 0.05 deg/s in-run after boot calibration: 12x the Earth rate
@@ -120,9 +118,9 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
             f"gyro bias {bias / DEG_PER_H_TO_RAD_S:.3g} deg/h{assumed} is "
             f"{_times(bias / EARTH_RATE_RAD_S)} the Earth rate: this IMU cannot find north"
         )
-    if not stream.rate_hz >= settings.min_rate_hz:
+    if not stream.rate_hz >= settings.estimate.min_rate_hz:
         reasons.append(f"IMU at {stream.rate_hz:.3g} Hz is too slow "
-                       f"(min_rate_hz {settings.min_rate_hz:g})")
+                       f"(min_rate_hz {settings.estimate.min_rate_hz:g})")
     if stream.calibration_note:
         reasons.append(stream.calibration_note)
     norm = float(np.linalg.norm(summary.omega_b_rad_s))
@@ -174,13 +172,13 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
     """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ')."""
     cov_w, cov_f = measurement_covariances(summary, settings, stream)
     reasons = _sensor_reasons(summary, settings, stream, cov_w)
-    if summary.duration_s < settings.min_rest_s:
+    if summary.duration_s < settings.estimate.min_rest_s:
         reasons.append(f"rest of {summary.duration_s:.1f} s is shorter than min_rest_s "
-                       f"{settings.min_rest_s:g} s")
+                       f"{settings.estimate.min_rest_s:g} s")
     sol: FixSolution | None = None
     try:
         sol = solve_fix(summary.omega_b_rad_s, summary.f_b_m_s2, cov_w, cov_f, settings.landmarks,
-                        lat_method=settings.lat_method, lon_method=settings.lon_method)
+                        lat_method=settings.estimate.lat_method, lon_method=settings.estimate.lon_method)
     except ValueError as exc:
         reasons.append(f"no fix: {exc}")
     # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
@@ -207,7 +205,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         t_end_s=summary.t_end_s,
         samples=summary.samples,
         imu_message=stream.imu_message,
-        method=f"{settings.lat_method}+{settings.lon_method}",
+        method=f"{settings.estimate.lat_method}+{settings.estimate.lon_method}",
         valid=not reasons,
         reason="; ".join(reasons),
         sensor_verdict=sensor_verdict(settings, stream),

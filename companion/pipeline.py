@@ -23,10 +23,8 @@ import numpy as np
 from companion.estimate import StreamFacts, estimate_fix
 from companion.fix import Fix
 from companion.gapfill import GapFiller
-from companion.nav.alignment import LATITUDE_METHODS
-from companion.nav.longitude import LONGITUDE_METHODS
-from companion.nav.solution import Landmark
 from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
+from companion.settings import PipelineSettings
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
 
 RATE_SAMPLES = 17  # the sample period is the median of the first 16 intervals of a run
@@ -124,100 +122,6 @@ class ImuBatch:
         return int(self.t_s.shape[0])
 
 
-# ----------------------------------------------------------------------------- settings
-
-
-def _setting(default, help_text: str):
-    return field(default=default, metadata={"help": help_text})
-
-
-@dataclass(frozen=True)
-class PipelineSettings:
-    """Everything the pipeline needs; one TOML key per field (units in the names)."""
-
-    gyro_bias_deg_h: float | None = _setting(
-        None, "1-sigma residual gyro bias after calibration, deg/h (datasheet); None = unknown: "
-              "assume consumer MEMS (180 deg/h), which can never give a valid fix")
-    accel_bias_mg: float | None = _setting(
-        None, "1-sigma residual accelerometer bias, milli-g; None = unknown (50 mg assumed)")
-    landmarks: tuple[Landmark, ...] = _setting((), "sighted landmarks (companion.nav.Landmark)")
-    alt_m: float | None = _setting(None, "site altitude, m above MSL, copied into the Fix")
-    lat_method: str = _setting("atan2", f"latitude formula, one of {LATITUDE_METHODS}")
-    lon_method: str = _setting("geodesic", f"longitude solver, one of {LONGITUDE_METHODS}")
-    max_sigma_m: float = _setting(5000.0, "a fix is never valid above this horizontal 1-sigma, m")
-    min_rest_s: float = _setting(30.0, "used rest duration before the first fix, s")
-    update_interval_s: float = _setting(
-        5.0, "IMU time between refined fixes while still at rest, s (inf: only first and final)")
-    min_rate_hz: float = _setting(10.0, "slower IMU streams never give a valid fix, Hz")
-    max_gap_periods: float = _setting(
-        5.0, "a clock step longer than this many sample periods is a gap (lost samples): bridged "
-             "as long as detector_max_outage_s allows")
-    edge_trim_s: float = _setting(
-        1.0, "first and last seconds of each rest that are not used (detection delay), s")
-    taper_s: float = _setting(1.0, "cosine edge of the Tukey window of the segment means, s")
-    batch_block_s: float = _setting(
-        2.0, "hop between the Hann humps of the batch-means covariance (blocks grow from it), s")
-    batch_max_blocks: int = _setting(64, "block means kept before neighbours are merged (even)")
-    detector_window_s: float = _setting(
-        0.1, "length of the detector's trapezoid low-pass, s; lengthen it (0.3) when vibration, "
-             "after aliasing by the stream's rate, lies below ~10 Hz (37 Hz in a 50 Hz stream)")
-    detector_block_s: float = _setting(0.25, "block for the detector's noise statistics, s")
-    detector_settle_s: float = _setting(1.0, "quiet time needed to (re)acquire rest, s")
-    detector_reference_s: float = _setting(
-        60.0, "sliding window of the rest mean and noise level used by the motion test, s")
-    detector_false_alarm: float = _setting(
-        1e-9, "per-sample probability of a false motion decision at rest (Gaussian noise)")
-    detector_max_rate_deg_s: float = _setting(
-        5.0, "low-passed |gyro| above this is rotation, whatever the bias, deg/s")
-    detector_max_jitter_deg_s: float = _setting(
-        0.5, "gyro block means (detector_block_s) scattering more than this rms are motion, deg/s")
-    detector_max_jitter_m_s2: float = _setting(
-        0.3, "specific-force block means scattering more than this rms are motion, m/s^2")
-    detector_max_outage_s: float = _setting(
-        120.0, "the stream may stop this long at rest and the rest go on, if the means before and "
-               "after agree (gaps under detector_settle_s need no test), s")
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "landmarks", tuple(self.landmarks))
-        for lm in self.landmarks:
-            if not isinstance(lm, Landmark):
-                raise ValueError(f"landmarks must be companion.nav.Landmark, got {lm!r}")
-        for name in ("gyro_bias_deg_h", "accel_bias_mg"):
-            v = getattr(self, name)
-            if v is not None and not (_is_number(v) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be None or a finite number >= 0, got {v!r}")
-        if self.alt_m is not None and not (_is_number(self.alt_m) and math.isfinite(self.alt_m)):
-            raise ValueError(f"alt_m must be None or finite, got {self.alt_m!r}")
-        if self.lat_method not in LATITUDE_METHODS:
-            raise ValueError(f"lat_method must be one of {LATITUDE_METHODS}, got "
-                             f"{self.lat_method!r}")
-        if self.lon_method not in LONGITUDE_METHODS:
-            raise ValueError(f"lon_method must be one of {LONGITUDE_METHODS}, got "
-                             f"{self.lon_method!r}")
-        positive = ("max_sigma_m", "update_interval_s", "min_rate_hz", "max_gap_periods",
-                    "batch_block_s", "detector_window_s", "detector_block_s",
-                    "detector_settle_s", "detector_reference_s", "detector_max_rate_deg_s",
-                    "detector_max_outage_s",
-                    "detector_max_jitter_deg_s", "detector_max_jitter_m_s2")
-        for name in positive:
-            v = getattr(self, name)
-            if not (_is_number(v) and v > 0 and not math.isnan(v)):
-                raise ValueError(f"{name} must be > 0, got {v!r}")
-        for name in ("min_rest_s", "edge_trim_s", "taper_s"):
-            v = getattr(self, name)
-            if not (_is_number(v) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
-        if self.max_gap_periods < 1.5:
-            raise ValueError(f"max_gap_periods must be >= 1.5, got {self.max_gap_periods!r}")
-        if not 0.0 < self.detector_false_alarm < 0.5:
-            raise ValueError(f"detector_false_alarm must be in (0, 0.5), got "
-                             f"{self.detector_false_alarm!r}")
-        if (not isinstance(self.batch_max_blocks, int) or self.batch_max_blocks < 16
-                or self.batch_max_blocks % 2):
-            raise ValueError(f"batch_max_blocks must be an even integer >= 16, got "
-                             f"{self.batch_max_blocks!r}")
-
-
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
@@ -283,7 +187,7 @@ class PipelineCounters:
     samples_used: int = 0  # entered a segment's statistics
     clock_gaps: int = 0  # gaps that ended the run: too long, or while not at rest
     clock_resets: int = 0  # the clock went backwards (autopilot reboot, log splice)
-    gaps_bridged: int = 0  # lost samples (shorter than detector_settle_s) bridged
+    gaps_bridged: int = 0  # lost samples (shorter than [detector] settle_s) bridged
     outages_bridged: int = 0  # longer stops at rest, bridged: the means before and after agree
     outages_ended_rest: int = 0  # stops after which the vehicle may have moved: a new rest
     segments: int = 0
@@ -479,21 +383,16 @@ class _Run:
         s = settings
         self.rate_hz = rate_hz
         self.period_s = 1.0 / rate_hz
-        cfg = DetectorConfig.for_rate(
-            rate_hz, window_s=s.detector_window_s, block_s=s.detector_block_s,
-            settle_s=s.detector_settle_s, edge_trim_s=s.edge_trim_s,
-            reference_s=s.detector_reference_s, false_alarm=s.detector_false_alarm,
-            max_rate_deg_s=s.detector_max_rate_deg_s, max_jitter_deg_s=s.detector_max_jitter_deg_s,
-            max_jitter_m_s2=s.detector_max_jitter_m_s2, gyro_lsb_rad_s=gyro_lsb,
-            accel_lsb_m_s2=accel_lsb)
+        cfg = DetectorConfig.for_rate(rate_hz, s.detector, gyro_lsb_rad_s=gyro_lsb,
+                                      accel_lsb_m_s2=accel_lsb)
         self.detector = StationarityDetector(cfg)
-        self.trim = round(s.edge_trim_s * rate_hz)
+        self.trim = round(s.detector.edge_trim_s * rate_hz)
         # rows kept while moving: enough to reach back from the acquisition to onset + trim
         self.hold = cfg.settle_blocks * cfg.block_len + 2 * cfg.half_window + 1
-        self.taper = round(s.taper_s * rate_hz)
-        self.block = max(4, round(s.batch_block_s * rate_hz))
-        # outage test: detector_settle_s of samples after it, chi-square(6) at OUTAGE_FALSE_ALARM
-        self.check_rows = max(8, round(s.detector_settle_s * rate_hz))
+        self.taper = round(s.estimate.taper_s * rate_hz)
+        self.block = max(4, round(s.estimate.batch_block_s * rate_hz))
+        # outage test: [detector] settle_s of samples after it, chi-square(6) at OUTAGE_FALSE_ALARM
+        self.check_rows = max(8, round(s.detector.settle_s * rate_hz))
         self.outage_threshold = chi2_isf(OUTAGE_FALSE_ALARM, 6)
         self.filler = GapFiller(self.period_s)
         self.n = 0  # rows given to the detector
@@ -725,22 +624,22 @@ class Pipeline:
         """The clock stepped back, or samples were lost for longer than the gap filler fills
         (companion.gapfill.FILL_MAX_S), before t_next: bridge it (True) or end the run (False).
 
-        The detector's low-pass starts afresh after it. A gap shorter than detector_settle_s is
+        The detector's low-pass starts afresh after it. A gap shorter than [detector] settle_s is
         bridged at once: motion that started in it is still there afterwards. A longer outage is
-        bridged at rest only, up to detector_max_outage_s, and the rest goes on only if the
-        first detector_settle_s after it agree with the rest before (segment.outage_statistic)
+        bridged at rest only, up to [detector] max_outage_s, and the rest goes on only if the
+        first [detector] settle_s after it agree with the rest before (segment.outage_statistic)
         and no arming was reported meanwhile.
         """
-        s = self.settings
+        s = self.settings.detector
         dt = t_next - self._t_last
         seg = run.seg
-        if backwards or dt > s.detector_max_outage_s or (dt > s.detector_settle_s and seg is None):
+        if backwards or dt > s.max_outage_s or (dt > s.settle_s and seg is None):
             self._break(t_next, backwards, events)
             return False
         run.detector.resume()  # its low-pass must not join the two sides
         if seg is not None:
             seg.breaks.append(seg.n_rest)  # nor may the statistics' tapers
-        if dt <= s.detector_settle_s:
+        if dt <= s.settle_s:
             self._counters.gaps_bridged += 1
             return True
         if seg.check is not None:  # an outage inside the window of the last: decide on both
@@ -832,7 +731,7 @@ class Pipeline:
             ts = self._pre.times()
             d = np.diff(ts)
             period = sorted_median(d)
-            gaps = np.nonzero(d > self.settings.max_gap_periods * period)[0]
+            gaps = np.nonzero(d > self.settings.estimate.max_gap_periods * period)[0]
             if gaps.size:
                 g = int(gaps[-1]) + 1
                 self._counters.clock_gaps += 1
@@ -900,7 +799,7 @@ class Pipeline:
         onset_t = recent.time_at(max(tr.onset_index, recent.first))
         stats = PiecewiseStats(lambda: SegmentStats(run.taper, run.block,
                                                     sample_period_s=run.period_s,
-                                                    max_blocks=self.settings.batch_max_blocks))
+                                                    max_blocks=self.settings.estimate.batch_max_blocks))
         seg = _Segment(stats, tr.onset_index + run.trim, onset_t)
         run.seg = seg
         run.recent = _Rows()
@@ -930,7 +829,7 @@ class Pipeline:
                 seg.last_t = float(t[hi - 1])
             return
         if seg.n_rest == 0:
-            seg.base_thr = float(t[lo]) + self.settings.min_rest_s
+            seg.base_thr = float(t[lo]) + self.settings.estimate.min_rest_s
             seg.next_thr = seg.base_thr
         first_rest = seg.n_rest
         seg.fifo.push(t, w, f, lo, hi, real)
@@ -981,7 +880,7 @@ class Pipeline:
         self._emit_fix(run, seg, False, events)
         if self._state != "fixed":
             self._set_state("fixed", t_now, events)
-        interval = self.settings.update_interval_s
+        interval = self.settings.estimate.update_interval_s
         if math.isinf(interval):
             seg.next_thr = math.inf
         else:
@@ -1015,7 +914,7 @@ class Pipeline:
             end_t = min(end_t, seg.check.t_start_s)
         self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
         stats = seg.stats
-        if stats.n >= 2 and stats.t_last_s - stats.t_first_s >= self.settings.min_rest_s:
+        if stats.n >= 2 and stats.t_last_s - stats.t_first_s >= self.settings.estimate.min_rest_s:
             self._emit_fix(run, seg, True, events)
         self._counters.segments += 1
         events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n,

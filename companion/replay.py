@@ -101,7 +101,7 @@ def _with_altitude(fix: Fix, cfg: Config, ingest: ImuIngest, key: StreamKey, epo
 def _armed_imu_times_s(imu: np.ndarray, armed_pos: np.ndarray,
                        settings) -> dict[tuple[int, int], list[float]]:
     """Per sender (sysid, compid) of one IMU message: the IMU time (s) of the sample before each
-    arming heartbeat that came while that stream was silent for longer than detector_settle_s (or
+    arming heartbeat that came while that stream was silent for longer than [detector] settle_s (or
     at the end of the chunk): what the live service would note at that heartbeat."""
     out: dict[tuple[int, int], list[float]] = {}
     clock = "time_boot_ms" if "time_boot_ms" in imu.dtype.names else "time_usec"
@@ -113,7 +113,7 @@ def _armed_imu_times_s(imu: np.ndarray, armed_pos: np.ndarray,
         i = np.searchsorted(mine["_pos"], armed_pos) - 1
         ok = i >= 0
         nxt = np.minimum(i + 1, t.shape[0] - 1)
-        silent = (i + 1 >= t.shape[0]) | (t[nxt] - t[np.maximum(i, 0)] > settings.detector_settle_s)
+        silent = (i + 1 >= t.shape[0]) | (t[nxt] - t[np.maximum(i, 0)] > settings.detector.settle_s)
         times = sorted(set(t[i[ok & silent]].tolist()))
         if times:
             out[divmod(key, 256)] = times
@@ -183,7 +183,9 @@ class _Progress:
 def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None) -> ReplayResult:
     """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all."""
     # Replay reports each segment's final fix: refined fixes while at rest are for the live service.
-    settings = dataclasses.replace(pipeline_settings(cfg), update_interval_s=math.inf)
+    settings = pipeline_settings(cfg)
+    settings = dataclasses.replace(settings, estimate=dataclasses.replace(settings.estimate,
+                                                                          update_interval_s=math.inf))
     ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
     active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
     finals: dict[StreamKey, list[tuple[int, Fix]]] = {}  # (clock epoch, fix)

@@ -7,28 +7,28 @@ How it decides (all on the IMU's own sample clock; identical for any batch split
 
 * Each of the 6 channels (gyro x y z, accel x y z) is quantised to a fixed-point integer (quanta
   ``GYRO_QUANTUM_RAD_S``, ``ACCEL_QUANTUM_M_S2``, far below any sensor's noise) and low-passed by a
-  trapezoid: two cascaded boxcars of M samples (``detector_window_s`` in all), computed with exact
+  trapezoid: two cascaded boxcars of M samples (``[detector] window_s`` in all), computed with exact
   integer running sums. Exact integers make the result independent of how the stream was cut into
   batches, and the cascade's 1/f^2 side lobes keep engine or rotor vibration (zero-mean, periodic)
   out of the low-passed signal y: a quasi-static vehicle is at rest.
 * At rest (Skog's likelihood-ratio form with the noise replaced by what was measured):
   ``D_k = sum_c (y_c,k - r_c)^2 / s_c^2``, r = rest mean of y, s^2 = variance of y at rest (white
-  noise, vibration leakage and quantisation together, measured over blocks of ``detector_block_s``).
+  noise, vibration leakage and quantisation together, measured over blocks of ``block_s``).
   The gyro part tests deviations from the rest mean, never |w|^2: for a navigation-grade gyro the
   Earth rate is larger than the per-sample noise. Motion is declared on the first sample with
-  ``D_k > gamma``, gamma = chi-square(6 dof) quantile of ``detector_false_alarm``: the decision is
+  ``D_k > gamma``, gamma = chi-square(6 dof) quantile of ``false_alarm``: the decision is
   available on the sample that triggers it.
-* Rest is (re)acquired at a block end when the last J blocks (``detector_settle_s``) agree: the
+* Rest is (re)acquired at a block end when the last J blocks (``settle_s``) agree: the
   block means of y scatter no more than their within-block variance predicts (a chi-square test with
   6 (J - 1) dof, rejection probability ``SETTLE_REJECT_PROBABILITY`` at rest), the low-passed gyro
-  stays below ``detector_max_rate_deg_s`` and the block means of the low-passed gyro and specific
-  force scatter by less than ``detector_max_jitter_deg_s`` and ``detector_max_jitter_m_s2`` rms
+  stays below ``max_rate_deg_s`` and the block means of the low-passed gyro and specific
+  force scatter by less than ``max_jitter_deg_s`` and ``max_jitter_m_s2`` rms
   (what the user still calls "at rest": a test that normalises itself would accept any steady
   motion under strong vibration). The within-block noise is the scatter about a straight line
   fitted per block, so a smooth motion (braking, a turn) does not pass for noise. That is the
   hysteresis: leaving rest takes one sample, entering it takes J quiet blocks.
 * r and s^2 are then refined from the blocks of this rest older than the edge trim (a sliding
-  ``detector_reference_s``), so slow drift is followed and the onset of motion never enters them.
+  ``reference_s``), so slow drift is followed and the onset of motion never enters them.
 * A second, slower test runs at each block end at rest: the block mean of y against r, scaled by
   the measured scatter of the rest's block means (chi-square 6 dof, same false-alarm probability,
   inflated by 1 + 2 sqrt(2 / K) for a scatter known from only K blocks). Vibration that the short
@@ -48,11 +48,11 @@ cannot rule one out) go through the same per-block code as step(); everything el
 arithmetic in the same order, so both give the same decisions and the same state, bit for bit.
 
 Limits. Inertial sensors cannot see them: constant velocity looks exactly like rest, and a turn
-steadier and slower than ``detector_max_rate_deg_s`` passes the acquisition test (the estimator's
+steadier and slower than ``max_rate_deg_s`` passes the acquisition test (the estimator's
 Earth-rate consistency check, companion.estimate, catches the latter). And in the first rest of a
 run, strong vibration that the trapezoid passes (aliased below ~10 Hz) hides slow accelerations
 from the per-sample test until the block test has its own scatter (MIN_BLOCK_TEST_BLOCKS blocks):
-lengthen ``detector_window_s`` (0.3 s) for such a vehicle.
+lengthen ``[detector] window_s`` (0.3 s) for such a vehicle.
 """
 
 from __future__ import annotations
@@ -63,6 +63,8 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+
+from companion.settings import DetectorSettings
 
 # Fixed-point quanta (powers of two, so scaling is exact) and clip limits. With at most
 # MAX_HALF_WINDOW samples per boxcar, |trapezoid sum| <= M^2 * 2^38 <= 2^60 fits int64 with room
@@ -178,39 +180,25 @@ class DetectorConfig:
     accel_lsb_m_s2: float = 0.0
 
     @classmethod
-    def for_rate(
-        cls,
-        rate_hz: float,
-        *,
-        window_s: float,
-        block_s: float,
-        settle_s: float,
-        edge_trim_s: float,
-        reference_s: float,
-        false_alarm: float,
-        max_rate_deg_s: float,
-        max_jitter_deg_s: float,
-        max_jitter_m_s2: float,
-        gyro_lsb_rad_s: float = 0.0,
-        accel_lsb_m_s2: float = 0.0,
-    ) -> DetectorConfig:
-        """Convert the durations (s) of PipelineSettings into sample counts at ``rate_hz``."""
+    def for_rate(cls, rate_hz: float, d: DetectorSettings, *, gyro_lsb_rad_s: float = 0.0,
+                 accel_lsb_m_s2: float = 0.0) -> DetectorConfig:
+        """The durations (s) of ``[detector]`` as sample counts at ``rate_hz``."""
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be finite and > 0, got {rate_hz!r}")
-        m = min(MAX_HALF_WINDOW, max(1, round(0.5 * window_s * rate_hz)))
-        b = min(MAX_BLOCK_LEN, max(4, round(block_s * rate_hz)))
+        m = min(MAX_HALF_WINDOW, max(1, round(0.5 * d.window_s * rate_hz)))
+        b = min(MAX_BLOCK_LEN, max(4, round(d.block_s * rate_hz)))
         block_dur = b / rate_hz
         return cls(
             rate_hz=rate_hz,
             half_window=m,
             block_len=b,
-            settle_blocks=max(2, math.ceil(settle_s / block_dur - 1e-9)),
-            trim_blocks=max(0, math.ceil(edge_trim_s / block_dur - 1e-9)),
-            reference_blocks=max(MIN_REFERENCE_BLOCKS, round(reference_s / block_dur)),
-            false_alarm=false_alarm,
-            max_rate_rad_s=math.radians(max_rate_deg_s),
-            max_rate_jitter_rad_s=math.radians(max_jitter_deg_s),
-            max_accel_jitter_m_s2=max_jitter_m_s2,
+            settle_blocks=max(2, math.ceil(d.settle_s / block_dur - 1e-9)),
+            trim_blocks=max(0, math.ceil(d.edge_trim_s / block_dur - 1e-9)),
+            reference_blocks=max(MIN_REFERENCE_BLOCKS, round(d.reference_s / block_dur)),
+            false_alarm=d.false_alarm,
+            max_rate_rad_s=math.radians(d.max_rate_deg_s),
+            max_rate_jitter_rad_s=math.radians(d.max_jitter_deg_s),
+            max_accel_jitter_m_s2=d.max_jitter_m_s2,
             gyro_lsb_rad_s=gyro_lsb_rad_s,
             accel_lsb_m_s2=accel_lsb_m_s2,
         )

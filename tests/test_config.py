@@ -9,12 +9,12 @@ import pytest
 from companion.config import (
     Config,
     ConfigError,
-    DetectorConfig,
     LandmarkConfig,
     load_config,
     parse_config,
     pipeline_settings,
 )
+from companion.settings import DetectorSettings, EstimateSettings
 
 CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.toml"))
 
@@ -98,10 +98,9 @@ def test_inject_modes_parse():
     assert parse_config({"inject": {"mode": "none"}}).inject.modes == frozenset()
 
 
-def test_every_detector_key_reaches_the_pipeline():
-    values = {f.name: (f.default * 2 if f.name != "false_alarm" else 1e-6)
-              for f in dataclasses.fields(DetectorConfig)}
-    settings = pipeline_settings(parse_config({"detector": values}))
-    for name, value in values.items():
-        key = name if name == "edge_trim_s" else f"detector_{name}"
-        assert getattr(settings, key) == pytest.approx(value), key
+def test_every_setting_reaches_the_pipeline_under_its_own_name():
+    for section, cls in (("detector", DetectorSettings), ("estimate", EstimateSettings)):
+        values = {f.name: f.default * 2 for f in dataclasses.fields(cls) if f.metadata.get("lo") is not None}
+        settings = pipeline_settings(parse_config({section: values}))
+        for name, value in values.items():
+            assert getattr(getattr(settings, section), name) == pytest.approx(value), f"{section}.{name}"

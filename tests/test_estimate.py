@@ -19,8 +19,8 @@ from companion.estimate import (
 from companion.fix import Fix
 from companion.nav import Landmark, dcm_body_to_ned, earth_rate_ned_rad_s, specific_force_ned_m_s2
 from companion.nav.constants import DEG_PER_H_TO_RAD_S, EARTH_RATE_RAD_S, STANDARD_GRAVITY_M_S2
-from companion.pipeline import PipelineSettings
 from companion.segment import SegmentStats, SegmentSummary
+from companion.settings import EstimateSettings, PipelineSettings
 from sitl_replay.grades import gm_sigma_from_bias_instability, grade
 from sitl_replay.imu import simulate
 from sitl_replay.scenario import Scenario
@@ -189,7 +189,7 @@ def test_consumer_mems_is_never_valid_even_with_perfect_data(
         gyro_bias_deg_h=bias,
         accel_bias_mg=None if bias is None else 20.0,
         landmarks=lms,
-        max_sigma_m=1e9,
+        max_sigma_m=1e7,  # the largest a config takes: 10,000 km
     )
     fix = estimate_fix(s, cfg, HIGHRES)
     assert not fix.valid
@@ -311,7 +311,7 @@ def test_fix_fields_follow_the_contract():
         accel_bias_mg=0.01,
         landmarks=(lm,),
         alt_m=42.0,
-        lon_method="rhumb_ellipsoid",
+        estimate=EstimateSettings(lon_method="rhumb_ellipsoid"),
     )
     fix = estimate_fix(s, cfg, HIGHRES)
     assert fix.valid, fix.reason

@@ -16,11 +16,11 @@ from companion.pipeline import (
     ImuBatch,
     MotionStarted,
     Pipeline,
-    PipelineSettings,
     SegmentEnded,
     StateChanged,
     sorted_median,
 )
+from companion.settings import DetectorSettings, EstimateSettings, PipelineSettings
 from sitl_replay.grades import gm_sigma_from_bias_instability, grade
 from sitl_replay.imu import Vibration, simulate
 
@@ -96,20 +96,21 @@ def test_imu_batch_adopt_takes_float64_arrays_without_a_copy():
 
 
 @pytest.mark.parametrize(
-    "field, value",
+    "make, key",
     [
-        ("gyro_bias_deg_h", -1.0),
-        ("max_sigma_m", 0.0),
-        ("lat_method", "nope"),
-        ("detector_false_alarm", 0.7),
-        ("batch_max_blocks", 17),
-        ("edge_trim_s", math.nan),
-        ("update_interval_s", -5.0),
+        (lambda: PipelineSettings(gyro_bias_deg_h=-1.0), "pipeline.gyro_bias_deg_h"),
+        (lambda: PipelineSettings(max_sigma_m=-1.0), "pipeline.max_sigma_m"),
+        (lambda: EstimateSettings(lat_method="nope"), "estimate.lat_method"),
+        (lambda: DetectorSettings(false_alarm=0.7), "detector.false_alarm"),
+        (lambda: EstimateSettings(batch_max_blocks=17), "estimate.batch_max_blocks"),
+        (lambda: DetectorSettings(edge_trim_s=math.nan), "detector.edge_trim_s"),
+        (lambda: EstimateSettings(update_interval_s=-5.0), "estimate.update_interval_s"),
     ],
 )
-def test_settings_name_the_bad_field(field, value):
-    with pytest.raises(ValueError, match=field):
-        PipelineSettings(**{field: value})
+def test_settings_name_the_bad_field(make, key):
+    """The same ranges as a config file's (companion.settings holds them once)."""
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        make()
 
 
 def test_one_pipeline_per_stream():
@@ -139,7 +140,7 @@ def taxi_rest_drive_off():
 def test_taxi_rest_drive_off_segments_and_fix_timing(taxi_rest_drive_off):
     sim = taxi_rest_drive_off
     rest, go = phase(sim, "stationary"), phase(sim, "drive_off")
-    cfg = PipelineSettings(min_rest_s=30.0, update_interval_s=5.0, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=30.0, update_interval_s=5.0), **NAV)
     p, events = run(cfg, sim.t_s, sim.omega_b_rad_s, sim.f_b_m_s2)
     seg = max(of(events, SegmentEnded), key=lambda e: e.samples_used)
     assert seg.cause == "motion"
@@ -184,8 +185,8 @@ def test_navigation_grade_stream_gives_a_valid_fix_within_its_sigmas():
     )
     g_nav = grade("navigation")
     cfg = PipelineSettings(
+        estimate=EstimateSettings(update_interval_s=60.0),
         landmarks=(lm,),
-        update_interval_s=60.0,
         alt_m=150.0,
         gyro_bias_deg_h=math.hypot(
             g_nav.gyro_bias_deg_h, gm_sigma_from_bias_instability(g_nav.gyro_bias_instability_deg_h)
@@ -236,7 +237,7 @@ def test_nan_samples_are_dropped_and_a_nan_span_is_an_outage():
     t, w, f = rest_stream()
     w[1000, 1] = np.nan  # one bad sample: dropped, the rest goes on
     f[2000, 2] = np.inf
-    cfg = PipelineSettings(min_rest_s=10.0, update_interval_s=100.0, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0, update_interval_s=100.0), **NAV)
     p, events = run(cfg, t, w, f)
     assert p.counters.samples_nonfinite == 2
     assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
@@ -260,7 +261,8 @@ def test_huge_finite_samples_are_not_taken_for_non_finite():
     t, w, f = rest_stream()
     w[500] = [1.5e308, 1.5e308, -1e308]
     f[600, 0] = np.nan
-    p, _ = run(PipelineSettings(min_rest_s=10.0, update_interval_s=100.0, **NAV), t, w, f)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0, update_interval_s=100.0), **NAV)
+    p, _ = run(cfg, t, w, f)
     assert p.counters.samples_nonfinite == 1  # only the NaN
     assert p.counters.samples_forced_motion >= 1  # the huge one is beyond the clip limits
 
@@ -271,7 +273,7 @@ def test_outages_are_bridged_at_rest_up_to_max_outage_and_a_backwards_clock_ends
     t[3000:] += 2.0  # 2 s without samples: an outage the rest survives
     t[5000:] += 0.1  # 10 lost samples: filled for the detector
     t[5500:] += 0.5  # 0.5 s lost: longer than is filled, bridged
-    cfg = PipelineSettings(min_rest_s=10.0, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0), **NAV)
     p, events = run(cfg, t, w, f)
     assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
     assert p.counters.outages_bridged == 1 and p.counters.gaps_bridged == 1
@@ -292,7 +294,7 @@ def test_outages_are_bridged_at_rest_up_to_max_outage_and_a_backwards_clock_ends
     assert [e.cause for e in of(events, SegmentEnded)] == ["clock reset", "end of log"]
     assert p.counters.clock_resets == 1
     t3 = t.copy()
-    t3[4000:] += cfg.detector_max_outage_s  # longer than the rest may be assumed
+    t3[4000:] += cfg.detector.max_outage_s  # longer than the rest may be assumed
     p, events = run(cfg, t3, w, f)
     assert [e.cause for e in of(events, SegmentEnded)] == ["gap", "end of log"]
     assert p.counters.clock_gaps == 1
@@ -302,7 +304,7 @@ def test_repeated_time_stamps_are_dropped():
     t, w, f = rest_stream(duration_s=20.0)
     t = np.insert(t, 500, t[499])
     w, f = np.insert(w, 500, w[499], axis=0), np.insert(f, 500, f[499], axis=0)
-    p, events = run(PipelineSettings(min_rest_s=10.0, **NAV), t, w, f, cuts=[500])
+    p, events = run(PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0), **NAV), t, w, f, cuts=[500])
     assert p.counters.samples_duplicate_time == 1
     assert [e.cause for e in of(events, SegmentEnded)] == ["end of log"]
 
@@ -312,7 +314,7 @@ def test_saturated_int16_sample_ends_the_rest_on_that_sample():
     wq = np.trunc(w / 1e-3) * 1e-3
     fq = np.trunc(f / 9.80665e-3) * 9.80665e-3
     wq[2000, 0] = -32.768  # int16 at -32768 mrad/s
-    cfg = PipelineSettings(min_rest_s=10.0, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0), **NAV)
     p, events = run(cfg, t, wq, fq, message="SCALED_IMU2", lsb=(1e-3, 9.80665e-3))
     assert of(events, MotionStarted)[0].t_s == t[2000]
     assert p.counters.samples_forced_motion == 1
@@ -321,17 +323,17 @@ def test_saturated_int16_sample_ends_the_rest_on_that_sample():
 
 def test_short_rest_and_slow_stream():
     t, w, f = rest_stream(rate=2.0, duration_s=120.0)
-    p, events = run(PipelineSettings(min_rest_s=30.0, **NAV), t, w, f)
+    p, events = run(PipelineSettings(estimate=EstimateSettings(min_rest_s=30.0), **NAV), t, w, f)
     assert math.isnan(p.rate_hz)  # no run after finish()
     fixes = of(events, FixUpdate)
     assert fixes and all("IMU at 2 Hz is too slow (min_rate_hz 10)" in e.fix.reason for e in fixes)
     t, w, f = rest_stream(duration_s=20.0)
-    _, events = run(PipelineSettings(min_rest_s=30.0, **NAV), t, w, f)
+    _, events = run(PipelineSettings(estimate=EstimateSettings(min_rest_s=30.0), **NAV), t, w, f)
     assert not of(events, FixUpdate) and len(of(events, SegmentEnded)) == 1
 
 
 def test_memory_is_bounded_over_a_long_rest():
-    p = Pipeline(PipelineSettings(min_rest_s=30.0, update_interval_s=600.0, **NAV))
+    p = Pipeline(PipelineSettings(estimate=EstimateSettings(min_rest_s=30.0, update_interval_s=600.0), **NAV))
     sizes = []
     for k in range(18):  # 30 min at 100 Hz, 100 s per batch
         t, w, f = rest_stream(duration_s=100.0, seed=k, t0=100.0 + 100.0 * k)
@@ -377,7 +379,7 @@ def test_any_batch_split_gives_identical_events(data, taxi_rest_drive_off):
     t, w, f = lossy(sim, n)
     t[8000 - 100:] -= 500.0
     n = t.shape[0]
-    cfg = PipelineSettings(min_rest_s=5.0, update_interval_s=1.5, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=5.0, update_interval_s=1.5), **NAV)
     _, whole = run(cfg, t, w, f)
     cuts = data.draw(st.lists(st.integers(1, n - 1), min_size=1, max_size=60))
     # and stretches of single samples, the live service's batches
@@ -392,7 +394,7 @@ def test_live_service_batches_of_one_sample_give_the_replay_events(taxi_rest_dri
     """Every sample its own batch (the per-sample path end to end) against one big batch."""
     sim = taxi_rest_drive_off
     t, w, f = lossy(sim, 9000)
-    cfg = PipelineSettings(min_rest_s=5.0, update_interval_s=1.5, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=5.0, update_interval_s=1.5), **NAV)
     p, whole = run(cfg, t, w, f)
     _, single = run(cfg, t, w, f, cuts=range(1, t.shape[0]))
     assert canon(single) == canon(whole)
@@ -422,7 +424,7 @@ def rests_and_pushes(rate=100.0, seed=4):
 @pytest.fixture(scope="module")
 def pushes():
     t, w, f, starts = rests_and_pushes()
-    cfg = PipelineSettings(min_rest_s=10.0, update_interval_s=7.0, **NAV)
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0, update_interval_s=7.0), **NAV)
     return cfg, t, w, f, starts, run(cfg, t, w, f)[1]
 
 

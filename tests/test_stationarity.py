@@ -1,6 +1,7 @@
 """Stationarity detection: exact building blocks, split invariance, decisions on simulated truth."""
 
 import copy
+import dataclasses
 import itertools
 import math
 from fractions import Fraction
@@ -11,6 +12,7 @@ from helpers_sim import rest_scenario
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.settings import DetectorSettings
 from companion.stationarity import (
     ACCEL_QUANTUM_M_S2,
     GYRO_QUANTUM_RAD_S,
@@ -29,7 +31,7 @@ from sitl_replay.grades import grade
 from sitl_replay.imu import Vibration, simulate
 
 # The durations the tests use (the pipeline's defaults, written out: the tests do not read them).
-DURATIONS = dict(
+DURATIONS = DetectorSettings(
     window_s=0.1,
     block_s=0.25,
     settle_s=1.0,
@@ -42,8 +44,11 @@ DURATIONS = dict(
 )
 
 
-def detector(rate_hz: float, **kw) -> StationarityDetector:
-    return StationarityDetector(DetectorConfig.for_rate(rate_hz, **{**DURATIONS, **kw}))
+def detector(rate_hz: float, gyro_lsb_rad_s: float = 0.0, accel_lsb_m_s2: float = 0.0,
+             **kw) -> StationarityDetector:
+    cfg = DetectorConfig.for_rate(rate_hz, dataclasses.replace(DURATIONS, **kw),
+                                  gyro_lsb_rad_s=gyro_lsb_rad_s, accel_lsb_m_s2=accel_lsb_m_s2)
+    return StationarityDetector(cfg)
 
 
 def run_steps(det: StationarityDetector, w: np.ndarray, f: np.ndarray) -> list:
@@ -173,7 +178,7 @@ def test_block_moments_match_exact_rational_arithmetic(b, scale, offset, seed):
 
 
 def test_configuration_in_samples():
-    cfg = DetectorConfig.for_rate(200.0, **DURATIONS)
+    cfg = DetectorConfig.for_rate(200.0, DURATIONS)
     assert (
         cfg.half_window,
         cfg.block_len,
@@ -181,14 +186,14 @@ def test_configuration_in_samples():
         cfg.trim_blocks,
         cfg.reference_blocks,
     ) == (10, 50, 4, 4, 240)
-    slow = DetectorConfig.for_rate(2.0, **DURATIONS)
+    slow = DetectorConfig.for_rate(2.0, DURATIONS)
     assert (slow.half_window, slow.block_len, slow.settle_blocks) == (
         1,
         4,
         2,
     )  # still works at 2 Hz
     with pytest.raises(ValueError, match="rate_hz"):
-        DetectorConfig.for_rate(0.0, **DURATIONS)
+        DetectorConfig.for_rate(0.0, DURATIONS)
 
 
 # ----------------------------------------------------------------------------- decisions
