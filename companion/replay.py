@@ -20,7 +20,8 @@ from companion.altitude import BaroLog, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
-from companion.pipeline import FixUpdate, Pipeline, PipelineCounters, sorted_median
+from companion.pipeline import FixUpdate, sorted_median
+from companion.runner import StreamPipelines
 from companion.wire.heartbeat import armed_positions
 from companion.wire.reader import Counters, read_tlog_ahead
 
@@ -187,9 +188,8 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
     settings = dataclasses.replace(settings, estimate=dataclasses.replace(settings.estimate,
                                                                           update_interval_s=math.inf))
     ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
-    active: dict[StreamKey, tuple[int, Pipeline]] = {}  # per stream: its clock epoch, its pipeline
+    pipelines = StreamPipelines(settings)
     finals: dict[StreamKey, list[tuple[int, Fix]]] = {}  # (clock epoch, fix)
-    done: dict[StreamKey, PipelineCounters] = {}  # per stream, all its pipelines together
     armed: dict[tuple[str, int, int], list[float]] = {}  # (message, sender): arming in a gap, IMU s
     gnss = _Gnss()
     baros: dict[tuple[int, int], BaroLog] = {}
@@ -204,15 +204,12 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
 
     def run(items) -> None:
         for key, epoch, batch in items:
-            current = active.get(key)
-            if current is None or current[0] != epoch:
-                if current is not None:  # the autopilot rebooted: its clock restarted
-                    take(key, current[0], current[1].finish())
-                    done[key] = current[1].counters.plus(done.get(key))
-                current = active[key] = (epoch, Pipeline(settings))
             for t_s in armed.pop((key.message, key.sysid, key.compid), ()):
-                current[1].note_armed(t_s)
-            take(key, epoch, current[1].feed(batch))
+                pipelines.note_armed(key, t_s)
+            fed = pipelines.feed(key, epoch, batch)
+            if fed.rebooted:
+                take(key, fed.closed_epoch, fed.closed_events)
+            take(key, epoch, fed.events)
 
     for batch in read_tlog_ahead(path, names=WANTED):
         counters.add(batch.counters)
@@ -227,16 +224,16 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
         run(ingest.feed(arrays))
         bar.update(counters.bytes_total)
     run(ingest.finish())
-    for key, (epoch, pipe) in active.items():
-        take(key, epoch, pipe.finish())
-        done[key] = pipe.counters.plus(done.get(key))
+    for key, (epoch, events) in pipelines.finish().items():
+        take(key, epoch, events)
     bar.close()
 
     chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
     epochs_fixes = finals.get(chosen, []) if chosen else []
     epochs_fixes = [(ep, _with_altitude(fix, cfg, ingest, chosen, ep, baros)) for ep, fix in epochs_fixes]
     summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss)
-    summary["pipeline"] = dataclasses.asdict(done[chosen]) if chosen in done else {}
+    done = pipelines.counters(chosen) if chosen is not None else None
+    summary["pipeline"] = dataclasses.asdict(done) if done is not None else {}
     return ReplayResult([fix for _, fix in epochs_fixes], summary)
 
 

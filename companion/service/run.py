@@ -33,6 +33,7 @@ from companion.pipeline import (
     SegmentEnded,
     StateChanged,
 )
+from companion.runner import StreamPipelines
 from companion.service.bus import BusError, BusSettings, FixBus
 from companion.service.inject import InjectEvent, Injector, InjectOutput, InjectSettings
 from companion.service.link import AutopilotLink, LinkError, LinkSettings, MavlinkLink
@@ -159,8 +160,7 @@ class LiveService:
         self._pending: list[tuple[StreamKey, int, ImuBatch]] = []
         self._spans: dict[StreamKey, tuple[int, float, float]] = {}  # epoch, first t, last t
         self._ignored: set[StreamKey] = set()
-        self.pipeline: Pipeline | None = None
-        self.epoch: int | None = None
+        self.pipelines = StreamPipelines(self.settings)  # only the chosen stream is fed
         self.imu_time_s: float | None = None
         self.fix: Fix | None = None  # the last fix published (may be restored)
         self.inject_fix: Fix | None = None  # the newest fix of this boot: what the injector sees
@@ -285,22 +285,29 @@ class LiveService:
             if k == chosen:
                 self._feed(ep, b)
 
+    @property
+    def pipeline(self) -> Pipeline | None:
+        """The chosen stream's pipeline of the current boot."""
+        return self.pipelines.pipeline(self.chosen) if self.chosen is not None else None
+
+    @property
+    def epoch(self) -> int | None:
+        return self.pipelines.epoch(self.chosen) if self.chosen is not None else None
+
     def _feed(self, epoch: int, batch: ImuBatch) -> None:
-        if self.pipeline is None or epoch != self.epoch:
-            if self.pipeline is not None:
-                # The autopilot rebooted: its clock restarted. A new pipeline; the fix of the old
-                # boot is kept for Zenoh but never injected into the new one (the injector itself
-                # starts over when it sees its clock run back).
-                self.counters["reboots"] += 1
-                log.warning(
-                    "IMU clock restarted (autopilot reboot): new pipeline, injection starts over"
-                )
-                self.inject_fix = None
-                self._param_tries = 0
-                self._next_param_s = self._clock()
-            self.pipeline = Pipeline(self.settings)
-            self.epoch = epoch
-        events = self.pipeline.feed(batch)
+        assert self.chosen is not None
+        fed = self.pipelines.feed(self.chosen, epoch, batch)
+        events = fed.events
+        if fed.rebooted:
+            # The autopilot rebooted: its clock restarted. A new pipeline; the fix of the old
+            # boot is kept for Zenoh but never injected into the new one (the injector itself
+            # starts over when it sees its clock run back); what closing the old boot's
+            # pipeline gave is for replay, not for a vehicle that rebooted.
+            self.counters["reboots"] += 1
+            log.warning("IMU clock restarted (autopilot reboot): new pipeline, injection starts over")
+            self.inject_fix = None
+            self._param_tries = 0
+            self._next_param_s = self._clock()
         if len(batch):
             self.imu_time_s = float(batch.t_s[-1])
         for ev in events:
@@ -373,8 +380,8 @@ class LiveService:
 
     def _note_armed(self, armed: bool) -> None:
         newest_s = self.ingest.newest_time_s(self.chosen) if self.chosen is not None else None
-        if armed and self.pipeline is not None and newest_s is not None:
-            self.pipeline.note_armed(newest_s)  # a rest does not survive an outage with arming in it
+        if armed and self.chosen is not None and newest_s is not None:
+            self.pipelines.note_armed(self.chosen, newest_s)  # no rest survives an outage with arming
         if armed != self.armed:
             self.armed = armed
             log.warning("autopilot %s: %s", "armed" if armed else "disarmed",
