@@ -37,3 +37,18 @@ def import_mavutil():
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def pymavlink_read(path) -> tuple[list, int]:
+    """Every message pymavlink decodes from a tlog, and how many BAD_DATA it reported."""
+    conn = import_mavutil().mavlink_connection(str(path), dialect="ardupilotmega")
+    msgs, bad = [], 0
+    try:
+        while (m := conn.recv_match()) is not None:
+            if m.get_type() == "BAD_DATA":
+                bad += 1
+            else:
+                msgs.append(m)
+    finally:
+        conn.close()
+    return msgs, bad

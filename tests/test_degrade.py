@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers_sim import import_mavutil
+from helpers_sim import pymavlink_read
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,21 +22,6 @@ from sitl_replay.cli import main as sitl_main
 
 T0_USEC = 1_700_000_000_000_000
 IMU_N = 400  # 20 s at 20 Hz
-
-
-def read_mav(path: Path) -> tuple[list, int]:
-    """Every message pymavlink decodes from a tlog, and how many BAD_DATA it reported."""
-    conn = import_mavutil().mavlink_connection(str(path), dialect="ardupilotmega")
-    msgs, bad = [], 0
-    try:
-        while (m := conn.recv_match()) is not None:
-            if m.get_type() == "BAD_DATA":
-                bad += 1
-            else:
-                msgs.append(m)
-    finally:
-        conn.close()
-    return msgs, bad
 
 
 def sender(m) -> tuple[int, int, int]:
@@ -85,7 +70,7 @@ def test_split_join_round_trip_v1_v2_and_signed(logs):
         data = path.read_bytes()
         records = dg.split_records(data)
         assert dg.join_records(records) == data
-        assert len(records) == len(read_mav(path)[0])
+        assert len(records) == len(pymavlink_read(path)[0])
     signed = bytearray(frame_bytes("HEARTBEAT", 3))
     signed[2] |= IFLAG_SIGNED
     frames = [bytes(signed) + bytes(SIGNATURE_LEN), frame_bytes("HEARTBEAT", 4, mavlink_version=1)]
@@ -106,8 +91,8 @@ def test_split_names_the_offset_of_bad_input(logs):
 
 def test_drop_random_counts_match_pymavlink(tmp_path, logs):
     path, report = degraded(tmp_path, logs["v2"], [("drop_random", {"fraction": 0.2})])
-    msgs, bad = read_mav(path)
-    before = Counter(m.get_type() for m in read_mav(logs["v2"])[0])
+    msgs, bad = pymavlink_read(path)
+    before = Counter(m.get_type() for m in pymavlink_read(logs["v2"])[0])
     after = Counter(m.get_type() for m in msgs)
     assert bad == 0
     assert 40 <= report["dropped"] <= 120  # binomial(400, 0.2): 80 +- 8
@@ -152,13 +137,13 @@ def test_bursty_loss_rate_and_burst_length(mean_loss, mean_burst):
 def test_bursty_counts_match_pymavlink(tmp_path, logs):
     spec = [("drop_bursty", {"mean_loss": 0.25, "mean_burst": 4})]
     path, report = degraded(tmp_path, logs["v2"], spec)
-    msgs, bad = read_mav(path)
+    msgs, bad = pymavlink_read(path)
     assert bad == 0 and report["dropped"] > 0
     assert len(of_type(msgs, "HIGHRES_IMU")) == IMU_N - report["dropped"]
 
 
 def test_outage_removes_imu_frames_in_the_window_only(tmp_path, logs):
-    original, _ = read_mav(logs["v2"])
+    original, _ = pymavlink_read(logs["v2"])
     t0_s = original[0]._timestamp
     lo_s, hi_s = t0_s + 5.0, t0_s + 8.0
 
@@ -166,7 +151,7 @@ def test_outage_removes_imu_frames_in_the_window_only(tmp_path, logs):
         return lo_s - 1e-7 <= m._timestamp < hi_s - 1e-7
 
     path, report = degraded(tmp_path, logs["v2"], [("drop_outage", {"start_s": 5.0, "duration_s": 3.0})])
-    msgs, bad = read_mav(path)
+    msgs, bad = pymavlink_read(path)
     imu_inside = [m for m in of_type(original, "HIGHRES_IMU") if inside(m)]
     assert bad == 0 and len(imu_inside) == 60 == report["dropped"]
     assert not [m for m in of_type(msgs, "HIGHRES_IMU") if inside(m)]
@@ -181,7 +166,7 @@ def test_outage_removes_imu_frames_in_the_window_only(tmp_path, logs):
 
 def test_repeats_are_adjacent_identical_copies(tmp_path, logs):
     path, report = degraded(tmp_path, logs["v2"], [("repeat_frames", {"fraction": 0.1})])
-    msgs, bad = read_mav(path)
+    msgs, bad = pymavlink_read(path)
     imu = [bytes(m.get_msgbuf()) for m in of_type(msgs, "HIGHRES_IMU")]
     assert bad == 0 and report["repeated"] > 10
     assert len(imu) == IMU_N + report["repeated"]
@@ -190,8 +175,8 @@ def test_repeats_are_adjacent_identical_copies(tmp_path, logs):
 
 def test_swaps_keep_stamps_and_the_multiset_of_frames(tmp_path, logs):
     path, report = degraded(tmp_path, logs["v2"], [("swap_adjacent", {"fraction": 0.1})])
-    msgs, bad = read_mav(path)
-    original, _ = read_mav(logs["v2"])
+    msgs, bad = pymavlink_read(path)
+    original, _ = pymavlink_read(logs["v2"])
     assert bad == 0 and report["swapped_pairs"] > 5
     assert [m._timestamp for m in msgs] == [m._timestamp for m in original]
     assert Counter(bytes(m.get_msgbuf()) for m in msgs) == Counter(bytes(m.get_msgbuf()) for m in original)
@@ -208,8 +193,8 @@ def test_swaps_keep_stamps_and_the_multiset_of_frames(tmp_path, logs):
 ])  # fmt: skip
 def test_wild_restamps_decode_with_a_valid_crc(tmp_path, logs, key, name, field, per_s, top):
     path, report = degraded(tmp_path, logs[key], [("restamp_wild", {"count_or_fraction": 30})])
-    msgs, bad = read_mav(path)
-    original, _ = read_mav(logs[key])
+    msgs, bad = pymavlink_read(path)
+    original, _ = pymavlink_read(logs[key])
     assert bad == 0 and report["restamped"] == 30
     _, counters = scan_tlog(path, [name])
     assert counters.crc_failures == 0 and counters.bytes_skipped == 0
@@ -236,7 +221,7 @@ def test_flips_make_crc_failures(tmp_path, logs):
     changed = np.frombuffer(path.read_bytes(), np.uint8) ^ np.frombuffer(data, np.uint8)
     assert int(np.count_nonzero(changed)) == report["flipped_bytes"]
     assert all(bin(b).count("1") == 1 for b in changed[changed != 0].tolist())
-    _, bad = read_mav(path)
+    _, bad = pymavlink_read(path)
     arrays, counters = scan_tlog(path, ["HIGHRES_IMU"])
     assert bad > 0 and counters.crc_failures > 0
     lost = IMU_N - arrays["HIGHRES_IMU"].shape[0]
@@ -270,7 +255,7 @@ def test_cli_degrade_prints_a_report_that_pymavlink_confirms(tmp_path, logs, cap
     assert [s["step"] for s in report["steps"]] == [
         "drop_outage", "drop_bursty", "drop_random", "repeat_frames", "swap_adjacent", "restamp_wild",
     ]  # fmt: skip
-    msgs, bad = read_mav(out)
+    msgs, bad = pymavlink_read(out)
     assert bad == 0 and report["restamped"] == 4
     assert len(of_type(msgs, "HIGHRES_IMU")) == IMU_N - report["dropped"] + report["repeated"]
     assert report["frames_out"] == dict(sorted(Counter(m.get_type() for m in msgs).items()))

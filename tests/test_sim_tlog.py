@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geographiclib.geodesic import Geodesic
-from pymavlink import mavutil
+from helpers_sim import pymavlink_read
 
 from sitl_replay import cli
 from sitl_replay.grades import GRADES, grade
@@ -25,24 +25,6 @@ from sitl_replay.tlog import tlog_bytes, write_tlog
 DATA = Path(cli.__file__).parent / "data"
 REPO = Path(cli.__file__).parent.parent
 DEG = math.pi / 180.0
-
-
-def read_all(path: Path):
-    """Every message pymavlink decodes from the tlog, plus its count of bad frames."""
-    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    out, bad = [], 0
-    try:
-        while True:
-            msg = conn.recv_match()
-            if msg is None:
-                break
-            if msg.get_type() == "BAD_DATA":
-                bad += 1
-            else:
-                out.append(msg)
-    finally:
-        conn.close()
-    return out, bad
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +42,7 @@ def test_pymavlink_reads_back_every_message(tmp_path, scenario, message, mavlink
     opts = MessageOptions(message=message, gyro_cal=True, mavlink_version=mavlink_version)
     path = tmp_path / "x.tlog"
     truth = write_tlog(path, sim, opts)
-    msgs, bad = read_all(path)
+    msgs, bad = pymavlink_read(path)
     assert bad == 0
     streams = {s.name: s for s in to_messages(sim, opts)}
     by_type: dict[str, list] = {}
@@ -110,7 +92,7 @@ def test_truth_times_map_between_clocks(tmp_path, scenario):
     assert kinds == ["boot", "taxi", "stationary", "turn", "stationary", "drive_off"]
     for p in truth["phases"]:
         assert p["tlog_start_usec"] == 1_600_000_000_000_000 + round((p["t_start_s"] - 3.0) * 1e6)
-    msgs, _ = read_all(tmp_path / "y.tlog")
+    msgs, _ = pymavlink_read(tmp_path / "y.tlog")
     imu = [m for m in msgs if m.get_type() == "HIGHRES_IMU"]
     seg = truth["stationary_segments"][0]
     inside = [m for m in imu if seg["tlog_start_usec"] <= round(m._timestamp * 1e6) < seg["tlog_end_usec"]]
