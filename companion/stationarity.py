@@ -931,6 +931,20 @@ class StationarityDetector:
 
     # ------------------------------------------------------------------ shared decisions
 
+    def snapshot(self) -> dict:
+        """Everything a later decision depends on, by name, as plain values: the per-sample and
+        the array path must leave the same (tests/test_stationarity.py compares them)."""
+        return {
+            "state": self.state, "n": self.n, "first_valid": self._first_valid,
+            "forced_count": self.forced_count, "lowpass": list(self._lowpass._st),
+            "block_len": self._blk_len, "settle_ring": list(self._acq),
+            "r": list(self.r), "a": list(self.a), "s2": list(self.s2), "anchor": list(self._anchor),
+            "floors": list(self._floors), "within": list(self._within),
+            "reference_ring": [x.tolist() for x in self._ring.ordered()],
+            "reference_sums": self._sums, "commits": self._commits, "pending": list(self._pending),
+            "block_test": self._a_block, "prior": self._prior,
+        }
+
     def resume(self) -> None:
         """The stream goes on after a gap of lost samples: the low-pass starts afresh (its window
         would join the two sides), the rest and its statistics are kept, and the next 2M - 2

@@ -390,14 +390,6 @@ def test_round_div_rounds_like_python_integer_division(d, seed):
     assert got == [(int(qi) * d + int(ri)) / d for qi, ri in zip(q, rem, strict=True)]
 
 
-def detector_state(det: StationarityDetector):
-    """What a later sample's decision depends on (both paths must leave the same)."""
-    ring = [x.tolist() for x in det._ring.ordered()]
-    return (det.state, det.n, det.r, det.a, det.s2, det._a_block, det._prior, det._sums,
-            det._commits, det._floors, list(det._pending), ring, list(det._acq), det._anchor,
-            det._within, det.forced_count, det._blk_len, det._lowpass._st)
-
-
 def rests_and_motions(rate: float, seed: int):
     """Three rests of 70 to 150 s (the reference ring of 60 s wraps and is summed afresh), each
     ended by a burst of motion, then 10 s of rest; white noise of a navigation-grade IMU."""
@@ -425,7 +417,7 @@ def long_stream():
     trs, states = [], {}
     for i in range(0, len(w), SNAPSHOT):  # the per-sample path, block by block: the reference
         trs += run_steps(det, w[i:i + SNAPSHOT], f[i:i + SNAPSHOT])
-        states[min(i + SNAPSHOT, len(w))] = detector_state(det)
+        states[min(i + SNAPSHOT, len(w))] = det.snapshot()
     return w, f, trs, states
 
 
@@ -439,7 +431,7 @@ def test_array_path_matches_the_per_sample_path_over_long_rests(long_stream, cut
     trs = []
     for a, b in itertools.pairwise(edges):
         trs += det.process(w[a:b], f[a:b])
-        assert detector_state(det) == states[b], b  # the whole state, wherever the batch ends
+        assert det.snapshot() == states[b], b  # the whole state, wherever the batch ends
     assert trs == truth
 
 
@@ -501,4 +493,4 @@ def test_array_path_beyond_the_exact_range_falls_back_to_block_by_block():
     ref = detector(rate, window_s=0.3)
     assert trs == run_steps(ref, w, f)
     assert [tr.kind for tr in trs] == ["rest", "motion", "rest"]
-    assert detector_state(det) == detector_state(ref)
+    assert det.snapshot() == ref.snapshot()
