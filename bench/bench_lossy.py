@@ -99,7 +99,8 @@ def free_udp_port() -> int:
 
 
 def origin_after_rest_s(drop: float, speed: float, seed: int) -> float:
-    """IMU seconds from the sample's rest onset to the confirmed origin, live through the relay."""
+    """IMU seconds from the sample's rest onset (its truth) to the confirmed origin, live through
+    the relay."""
     port = free_udp_port()
     doc = tomllib.loads((REPO / "configs" / "sample.toml").read_text())
     doc["mavlink"] = {"url": f"udpin:127.0.0.1:{port}", "imu_rate_hz": 50.0}
@@ -121,8 +122,8 @@ def origin_after_rest_s(drop: float, speed: float, seed: int) -> float:
     finally:
         stop.set()
         service.join(10.0)
-    rest_s = next((e.t_s for e in events if type(e).__name__ == "StateChanged" and e.state == "collecting"
-                   and e.t_s > 100.0), math.nan)  # fmt: skip
+    truth = json.loads(SAMPLE.with_name("sample_nav.truth.json").read_text())
+    rest_s = next(p["t_start_s"] for p in truth["phases"] if p["kind"] == "stationary")
     confirmed = [e.time_s for e in events if isinstance(e, InjectEvent)
                  and (e.action, e.outcome) == ("origin", "confirmed")]  # fmt: skip
     return confirmed[0] - rest_s if confirmed else math.inf

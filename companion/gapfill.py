@@ -33,43 +33,61 @@ REFIT_S = 1.0  # and fitted again when it is older than this
 
 def fit_ar(x: np.ndarray, order: int = AR_ORDER) -> np.ndarray | None:
     """Per channel, x_k = c_0 + sum_i c_i x_(k-i), i = 1..order, by least squares on (n, ch) x:
-    (order + 1, ch) coefficients, constant first; None when x is too short to fit."""
+    (order + 1, ch) coefficients, constant first; None when x is too short to fit. All channels
+    at once, through their normal equations (centred first: gravity does not swamp them); rows
+    of NaN mark cuts in the stream, and no equation spans one."""
     n, nch = x.shape
-    if n < 4 * (order + 1):
+    known = np.isfinite(x).all(axis=1)  # a NaN row marks where the stream was cut
+    if n <= order or np.count_nonzero(known) < 4 * (order + 1):
         return None
-    mean = x.mean(axis=0)
-    z = x - mean  # centred: gravity does not swamp the conditioning
-    out = np.empty((order + 1, nch))
-    design = np.ones((n - order, order + 1))
-    for c in range(nch):
-        for i in range(1, order + 1):
-            design[:, i] = z[order - i:n - i, c]
-        coef, *_ = np.linalg.lstsq(design, z[order:, c], rcond=None)
-        out[0, c] = coef[0] + mean[c] * (1.0 - coef[1:].sum())  # constant of the raw series
-        out[1:, c] = coef[1:]
-    return out
+    with np.errstate(all="ignore"):
+        mean = x[known].mean(axis=0)
+        z = x - mean
+    design = np.empty((n - order, order + 1, nch))  # [1, z_(k-1), .., z_(k-order)] per channel
+    design[:, 0] = 1.0
+    for i in range(1, order + 1):
+        design[:, i] = z[order - i:n - i]
+    rows = np.isfinite(design).all(axis=(1, 2)) & known[order:]  # windows across a cut: left out
+    if np.count_nonzero(rows) < 4 * (order + 1):
+        return None
+    design = np.ascontiguousarray(design[rows].transpose(2, 0, 1))  # (ch, k, order + 1)
+    target = z[order:][rows].T[:, :, None]  # (ch, k, 1)
+    with np.errstate(all="ignore"):  # readings beyond any sensor's range make it non-finite
+        gram = design.transpose(0, 2, 1) @ design  # batched BLAS (einsum's loop: 20x slower)
+        rhs = (design.transpose(0, 2, 1) @ target)[:, :, 0]
+        try:
+            coef = np.linalg.solve(gram, rhs[:, :, None])[:, :, 0].T  # (order + 1, ch)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        coef[0] += mean * (1.0 - coef[1:].sum(axis=0))  # the constant of the raw series
+    return coef if np.isfinite(coef).all() else None
 
 
 def interpolate(x: np.ndarray, missing: np.ndarray, coef: np.ndarray) -> np.ndarray:
     """x (n, ch) with the rows ``missing`` (bool (n,)) unknown: those rows set to the values that
     minimise sum_k e_k^2, e_k = x_k - c_0 - sum_i c_i x_(k-i), over k = p .. n-1 (Janssen et al.
-    1986, eq. 6). There must be more residuals than unknowns."""
+    1986, eq. 6), all channels at once through the normal equations. There must be at least as
+    many residuals as unknowns."""
     n, nch = x.shape
     p = coef.shape[0] - 1
     idx = np.flatnonzero(missing)
     out = x.copy()
     if not idx.size:
         return out
-    known = ~missing
-    rows = np.arange(p, n)
-    for c in range(nch):
-        a = np.zeros((n - p, n))  # e = A x - c_0: row k has 1 at k and -c_i at k - i
-        a[rows - p, rows] = 1.0
-        for i in range(1, p + 1):
-            a[rows - p, rows - i] = -coef[i, c]
-        rhs = a[:, known] @ x[known, c] - coef[0, c]
-        sol, *_ = np.linalg.lstsq(a[:, idx], -rhs, rcond=None)
-        out[idx, c] = sol
+    a = -coef.copy()  # e_k = sum_i a_i x_(k-i) + a_0 ... with a_0 = 1 on x_k, and the constant
+    a[0] = 1.0
+    x0 = np.where(missing[:, None], 0.0, x)
+    r = -coef[0] + sum(a[i] * x0[p - i:n - i] for i in range(p + 1))  # residuals, unknowns at 0
+    lag = np.arange(p, n)[:, None] - idx[None, :]  # (n - p, L): which a_i multiplies unknown j
+    inside = (lag >= 0) & (lag <= p)
+    design = np.where(inside[:, :, None], a[np.clip(lag, 0, p)], 0.0).transpose(2, 0, 1)  # (ch, k, L)
+    gram = design.transpose(0, 2, 1) @ design
+    rhs = design.transpose(0, 2, 1) @ r.T[:, :, None]
+    try:
+        sol = np.linalg.solve(gram, -rhs)[:, :, 0]
+    except np.linalg.LinAlgError:
+        sol = np.stack([np.linalg.lstsq(design[c], -r[:, c], rcond=None)[0] for c in range(nch)])
+    out[idx] = sol.T
     return out
 
 
@@ -89,6 +107,7 @@ class GapFiller:
         self._ring_pos = 0  # where the next one goes
         self._ring_size = 0
         self._kept: list[list[float]] = []  # rows of keep_row() not yet in the ring
+        self.context = 0  # samples out since the run began or the last cut (unfilled gap)
         self.coef: np.ndarray | None = None
         self.coef_age = 0  # samples out since the model was fitted
         self.t_last: float | None = None  # newest sample in
@@ -96,15 +115,16 @@ class GapFiller:
         self.pending_x: list[np.ndarray] = []
         self.pending_real: list[bool] = []
         self.real_run = 0  # consecutive real samples at the end of the open cluster
+        self.pending_linear = False  # the open cluster began before there was a model
         self.filled = 0  # samples filled
         self.unfilled_gaps = 0  # runs of lost samples longer than fill_max
 
     def resume(self) -> None:
-        """The stream went on after a gap that was not filled: the next samples start afresh
-        (the model is kept: the vibration has not changed; the context before a gap has)."""
-        self._refit(self.history)  # from the stream before the gap, while it is at hand
+        """The stream went on after a gap that was not filled: the next gap needs AR_ORDER new
+        samples of context before it (the history before the cut still serves the model)."""
         self.t_last = None
-        self._ring_pos = self._ring_size = 0  # while not full, the ring holds rows 0 .. size - 1
+        self._remember(np.full((1, 6), np.nan))  # the cut: no model equation may span it
+        self.context = 0
 
     @property
     def history(self) -> np.ndarray:
@@ -137,18 +157,22 @@ class GapFiller:
         return max(0, round((t_s - self.t_last) / self.period_s) - 1)
 
     def push(self, t_s: float, x: np.ndarray) -> tuple[list, int | None]:
-        """One sample; returns (rows out, None) or, when it follows a gap too long to fill,
-        (rows out, k) with k lost samples (-1: the clock went back): the sample was not taken;
-        the caller bridges or breaks, calls :meth:`resume` and pushes it again."""
+        """One sample; returns (rows out, None) or, when it follows a gap that is not filled
+        (longer than FILL_MAX_S, or without AR_ORDER samples of context before it and a model:
+        the first samples of a run or after an unfilled gap), (rows out, k) with k lost samples
+        (-1: the clock went back): the sample was not taken; the caller bridges or breaks,
+        calls :meth:`resume` and pushes it again."""
         out: list = []
         if self.t_last is not None and t_s <= self.t_last:  # not for a filler: the clock went back
             self._close(out)
             return out, -1
         k = self.missing_before(t_s)
-        if k > self.fill_max:
+        if k and not (k <= self.fill_max and (self.pending_t or self._can_fill())):
             self.unfilled_gaps += 1
             self._close(out)
             return out, k
+        if k and not self.pending_t:
+            self.pending_linear = self.coef is None
         x = np.asarray(x, dtype=np.float64)
         if k:
             gap_t = self.t_last + (t_s - self.t_last) * np.arange(1, k + 1) / (k + 1)
@@ -179,22 +203,30 @@ class GapFiller:
             return
         xs = np.array(self.pending_x)
         real = np.array(self.pending_real)
-        history = self.history
-        ctx = history[-self.order:]
-        self._refit(history)
-        lost = int(np.count_nonzero(~real))
-        # at least as many residuals e_k (k >= p) as unknowns; the context may be short just
-        # after an unfilled gap: later residuals then constrain the first fills backwards
-        if self.coef is not None and ctx.shape[0] + xs.shape[0] - self.order >= lost:
-            window = np.concatenate([ctx, xs])
-            miss = np.concatenate([np.zeros(ctx.shape[0], bool), ~real])
-            xs = interpolate(np.where(miss[:, None], 0.0, window), miss, self.coef)[ctx.shape[0]:]
-        else:  # no model yet: straight lines between the neighbours (the run's first seconds)
-            xs = self._linear(np.array(self.pending_t), xs, real, ctx)
+        ctx = self.history[-self.order:]
+        t = np.array(self.pending_t)
+        with np.errstate(all="ignore"):  # readings beyond any sensor's range may overflow
+            if self.pending_linear:  # no model yet: straight lines between the neighbours
+                filled = _linear(t, xs, real, t[0] - self.period_s, ctx[-1] if ctx.shape[0] else None)
+            else:  # a full context (push() made sure), at least as many residuals as unknowns
+                window = np.concatenate([ctx, xs])
+                miss = np.concatenate([np.zeros(ctx.shape[0], bool), ~real])
+                filled = interpolate(np.where(miss[:, None], 0.0, window), miss, self.coef)[ctx.shape[0]:]
+        if not np.isfinite(filled).all():  # then the last sample that arrived stands in
+            filled = _hold(xs, real)
+        xs = filled
         self.filled += int(np.count_nonzero(~real))
         t = self.pending_t
         self.pending_t, self.pending_x, self.pending_real, self.real_run = [], [], [], 0
         self._emit(out, t, xs, real.tolist())
+
+    def _can_fill(self) -> bool:
+        """A model (fitted now if it is due) and AR_ORDER samples of context before the gap; or
+        no model yet: straight lines until there is one (at 20 % loss no 52 samples in a row
+        ever arrive to fit it from)."""
+        self._write_kept()
+        self._refit(self.history)
+        return self.coef is None or self.context >= self.order
 
     def _refit(self, history: np.ndarray) -> None:
         """A model when there is none or it is older than REFIT_S (kept when history is short)."""
@@ -202,16 +234,6 @@ class GapFiller:
             coef = fit_ar(history, self.order)
             if coef is not None:
                 self.coef, self.coef_age = coef, 0
-
-    def _linear(self, t: np.ndarray, xs: np.ndarray, real: np.ndarray, ctx: np.ndarray) -> np.ndarray:
-        tk, xk = t[real], xs[real]
-        if ctx.shape[0] and self.t_last is not None:  # the last sample before the cluster
-            tk = np.concatenate([[t[0] - self.period_s], tk])
-            xk = np.concatenate([ctx[-1:], xk])
-        out = xs.copy()
-        for c in range(6):
-            out[~real, c] = np.interp(t[~real], tk, xk[:, c])
-        return out
 
     def _emit(self, out: list, t, xs: np.ndarray, real) -> None:
         out.extend(zip(t, xs, real, strict=True))
@@ -222,6 +244,7 @@ class GapFiller:
             self._write_kept()
         cap, k = self.history_len, xs.shape[0]
         self.coef_age += k
+        self.context += k
         if k >= cap:
             self._ring[:] = xs[-cap:]
             self._ring_pos, self._ring_size = 0, cap
@@ -243,23 +266,24 @@ class GapFiller:
         parts_t: list[np.ndarray] = []
         parts_x: list[np.ndarray] = []
         parts_r: list[np.ndarray] = []
+        # where a step between two inputs is not one period (computed once: a pass per gap
+        # over the rest of the batch would make a lossy log's replay quadratic)
+        dt = np.diff(t_s)
+        odd = np.flatnonzero((dt <= 0.0) | (np.rint(dt / self.period_s) > 1.5)) + 1
+        k_odd = 0  # the next entry of odd to consider
         i = 0
         while i < n:
-            if not self.pending_t and self.t_last is not None:
-                prev = np.empty(n - i)
-                prev[0] = self.t_last
-                prev[1:] = t_s[i:n - 1]
-                dt = t_s[i:] - prev
-                lost = (dt <= 0.0) | (np.rint(dt / self.period_s) > 1.5)
-                j = i + (int(np.argmax(lost)) if lost.any() else n - i)
-                if j > i:
-                    parts_t.append(t_s[i:j])
-                    parts_x.append(x[i:j])
-                    parts_r.append(np.ones(j - i, bool))
-                    self._remember(x[i:j])
-                    self.t_last = float(t_s[j - 1])
-                    i = j
-                    continue
+            if not self.pending_t and self.t_last is not None and self._step_ok(float(t_s[i])):
+                while k_odd < odd.shape[0] and odd[k_odd] <= i:
+                    k_odd += 1
+                j = int(odd[k_odd]) if k_odd < odd.shape[0] else n
+                parts_t.append(t_s[i:j])
+                parts_x.append(x[i:j])
+                parts_r.append(np.ones(j - i, bool))
+                self._remember(x[i:j])
+                self.t_last = float(t_s[j - 1])
+                i = j
+                continue
             rows, gap = self.push(float(t_s[i]), x[i])
             if rows:
                 parts_t.append(np.array([r[0] for r in rows]))
@@ -269,6 +293,32 @@ class GapFiller:
                 return (*_join(parts_t, parts_x, parts_r), i, gap)
             i += 1
         return (*_join(parts_t, parts_x, parts_r), n, None)
+
+    def _step_ok(self, t_s: float) -> bool:
+        """One period after the newest sample in (nothing lost, the clock went forward)."""
+        return t_s > self.t_last and not self.missing_before(t_s)
+
+
+def _hold(xs: np.ndarray, real: np.ndarray) -> np.ndarray:
+    """Each missing row of xs set to the nearest row that arrived before it (after it for the
+    first ones)."""
+    idx = np.where(real, np.arange(real.shape[0]), -1)
+    last = np.maximum.accumulate(idx)
+    last[last < 0] = int(np.argmax(real))
+    return xs[last]
+
+
+def _linear(t: np.ndarray, xs: np.ndarray, real: np.ndarray, t_before: float,
+            x_before: np.ndarray | None) -> np.ndarray:
+    """The missing rows of xs on straight lines between their known neighbours (and the sample
+    before the cluster, at t_before, when there is one)."""
+    tk, xk = t[real], xs[real]
+    if x_before is not None and np.isfinite(x_before).all():
+        tk, xk = np.concatenate([[t_before], tk]), np.concatenate([x_before[None], xk])
+    out = xs.copy()
+    for c in range(xs.shape[1]):
+        out[~real, c] = np.interp(t[~real], tk, xk[:, c])
+    return out
 
 
 def _join(parts_t, parts_x, parts_r) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

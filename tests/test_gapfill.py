@@ -114,3 +114,14 @@ def test_feed_equals_push_for_any_losses_and_batch_split(case):
         np.testing.assert_array_equal(xa, xb)
     assert (f_vec.filled, f_vec.unfilled_gaps, f_vec.coef_age) == (f_ref.filled, f_ref.unfilled_gaps,
                                                                    f_ref.coef_age)
+
+
+def test_readings_beyond_any_sensor_never_make_a_fill_non_finite():
+    t, x = vibrating(1500, noise=1e-3, seed=4)
+    x[300] = [1.5e308, -1.5e308, 1e308, 1e308, -1e308, 1e308]  # finite, absurd
+    keep = np.ones(1500, bool)
+    keep[[301, 302, 305, 900, 901]] = False
+    filler = GapFiller(1.0 / RATE_HZ)
+    _, xm, _, _, _ = filler.feed(t[keep], x[keep])
+    tail = [r[1] for r in filler.flush()]
+    assert np.isfinite(xm).all() and np.isfinite(tail).all() and filler.filled == 5
