@@ -293,9 +293,12 @@ class PiecewiseStats:
     :class:`SegmentStats` per stretch, each Tukey-tapered at its own ends, since an edge that is
     not tapered lets vibration into the mean (a plain sum of a sinusoid does not vanish).
 
-    Joined: the mean weighted by each piece's sum of taper weights; the pieces' noise is
-    independent (correlation times are below a block), so cov = sum (W_p / W)^2 cov_p and
-    variance_factor = sum w2_p / W^2.
+    Joined: the mean weighted by each piece's sum of taper weights W_p. The pieces are one
+    sensor in one vibration environment: one per-sample long-run covariance S_eff serves them
+    all, taken from the piece that measured it best (the most block means; module docstring), and
+    the joined mean has cov = S_eff sum_p w2_p / W^2. (Each piece's own estimate would not do: a
+    short piece falls back to the per-sample variance, vibration included, and 60 short pieces
+    made a 3.5 km fix look like 420 km.)
     """
 
     def __init__(self, make) -> None:
@@ -330,28 +333,23 @@ class PiecewiseStats:
         parts = [p.summary() for p in self.pieces if p.n]
         if not parts:
             raise ValueError("segment is empty: no samples were added")
-        # a piece too short to know its own noise (or all taper) adds nothing but doubt: left out
-        usable = [q for q in parts if q.weight_sum > 0 and np.isfinite(q.cov_omega_rad2_s2).all()
-                  and np.isfinite(q.cov_f_m2_s4).all()]
-        parts = usable or parts[-1:]
+        parts = [q for q in parts if q.weight_sum > 0] or parts[-1:]  # all taper: nothing to add
         if len(parts) == 1:
             return parts[0]
-        big = max(parts, key=lambda q: q.weight_sum)
+        noise = max(parts, key=lambda q: (np.isfinite(q.cov_omega_rad2_s2).all(), q.blocks, q.weight_sum))
         weights = np.array([q.weight_sum for q in parts])
         total = float(weights.sum())
         share = weights / total
         omega = sum(a * q.omega_b_rad_s for a, q in zip(share, parts, strict=True))
         f = sum(a * q.f_b_m_s2 for a, q in zip(share, parts, strict=True))
-        cov_w = sum(a * a * q.cov_omega_rad2_s2 for a, q in zip(share, parts, strict=True))
-        cov_f = sum(a * a * q.cov_f_m2_s4 for a, q in zip(share, parts, strict=True))
-        w2 = sum(q.variance_factor * q.weight_sum**2 for q in parts)
-        models = sorted({q.noise_model for q in parts})
+        factor = sum(q.variance_factor * q.weight_sum**2 for q in parts) / total**2
+        scale = factor / noise.variance_factor  # S_eff = cov / variance_factor of that piece
         return SegmentSummary(
-            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=cov_w, cov_f_m2_s4=cov_f,
-            t_start_s=parts[0].t_start_s, t_end_s=parts[-1].t_end_s,
-            samples=sum(q.samples for q in parts), blocks=sum(q.blocks for q in parts),
-            block_s=big.block_s, noise_model=" + ".join(models) + f" ({len(parts)} pieces)",
-            variance_factor=w2 / total**2, weight_sum=total)
+            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=noise.cov_omega_rad2_s2 * scale,
+            cov_f_m2_s4=noise.cov_f_m2_s4 * scale, t_start_s=parts[0].t_start_s,
+            t_end_s=parts[-1].t_end_s, samples=sum(q.samples for q in parts), blocks=noise.blocks,
+            block_s=noise.block_s, noise_model=f"{noise.noise_model} ({len(parts)} pieces)",
+            variance_factor=factor, weight_sum=total)
 
 
 def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray) -> float:

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.nav.constants import EARTH_RATE_RAD_S
-from companion.segment import SegmentStats, hann, rising_taper
+from companion.segment import PiecewiseStats, SegmentStats, hann, rising_taper
 from sitl_replay.imu import gauss_markov
 
 
@@ -247,3 +247,26 @@ def test_long_segment_is_identical_for_any_split(n, hop, taper, max_blocks, cuts
         np.testing.assert_allclose(a.cov_omega_rad2_s2, cov[:3, :3], rtol=1e-9, atol=1e-30)
         np.testing.assert_allclose(a.cov_f_m2_s4, cov[3:, 3:], rtol=1e-9, atol=1e-30)
         assert a.block_s == pytest.approx(group * hop * 0.01)
+
+
+def test_a_rest_cut_into_many_pieces_keeps_its_mean_and_an_honest_sigma():
+    """Vibration 50x the noise, the stream cut by 40 outages into one long and many short
+    pieces: the joined mean keeps the vibration out (each piece tapered at its own ends) and the
+    joined sigma is what the same samples give as one segment, not 100x it."""
+    rate, n = 200.0, 60000
+    rng = np.random.default_rng(5)
+    t = np.arange(n) / rate
+    x = rng.standard_normal((n, 6)) * 1e-3
+    x += np.sin(2 * np.pi * 37.3 * t[:, None] + rng.uniform(0, 6, 6)) * 0.05
+    whole = SegmentStats(round(rate), round(2 * rate), sample_period_s=1 / rate)
+    whole.add(t, x[:, :3], x[:, 3:])
+    pieces = PiecewiseStats(lambda: SegmentStats(round(rate), round(2 * rate), sample_period_s=1 / rate))
+    cuts = [0, 30000, *range(30000 + 300, n, 750), n]
+    for a, b in itertools.pairwise(cuts):
+        pieces.add(t[a:b], x[a:b, :3], x[a:b, 3:])
+        pieces.split()
+    one, joined = whole.summary(), pieces.summary()
+    assert joined.samples == n and "pieces" in joined.noise_model
+    sigma = np.sqrt(np.diag(one.cov_omega_rad2_s2))
+    np.testing.assert_allclose(np.sqrt(np.diag(joined.cov_omega_rad2_s2)), sigma, rtol=0.35)
+    assert np.abs(joined.omega_b_rad_s - one.omega_b_rad_s).max() < 3 * sigma.max()
