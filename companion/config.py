@@ -229,6 +229,8 @@ def load_config(path: str | Path | None) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    except RecursionError:  # tomllib parses nested arrays recursively
+        raise ConfigError(f"{p}: not a config: values nested too deep") from None
     try:
         return parse_config(data)
     except ConfigError as exc:

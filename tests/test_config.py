@@ -87,6 +87,9 @@ def test_file_errors_are_one_line(tmp_path):
     with pytest.raises(ConfigError, match="not valid TOML") as exc:
         load_config(bad)
     assert "\n" not in str(exc.value)
+    bad.write_text("[imu]\nmessage = " + "[" * 5000 + "]" * 5000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deep"):
+        load_config(bad)
     bad.write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(ConfigError, match="cannot read config"):
         load_config(bad)
