@@ -244,3 +244,26 @@ def test_restored_fix_is_republished(bus, tmp_path):
     bus.publish_fix(restored)
     rc, lines = finish(listener_process(bus.port, "--count", "1", "--timeout", "15"))
     assert rc == 0 and lines[0]["lat_deg"] == 47.25 and lines[0]["restored"] is True
+
+
+def test_listen_skips_garbage_with_a_short_warning_and_no_traceback(bus, capsys):
+    """Bytes that are not UTF-8, not JSON, or far too large, published on the fix key: one short
+    warning line (a second at most), never the bytes, never a traceback; real fixes still print."""
+    settings = peer_settings(connect_port=bus.port)
+    out, result = io.StringIO(), []
+    t = threading.Thread(target=lambda: result.append(listen(settings, count=1, timeout_s=15.0, out=out,
+                                                             query_first=False)))  # fmt: skip
+    t.start()
+    time.sleep(1.5)  # the listener's subscriptions reach the bus's session
+    session = bus._session
+    for junk in (b"\xff\xfe not utf-8", b"{not json", b"[1, 2]", b"x" * 300_000):
+        for _ in range(20):
+            session.put(f"{PREFIX}/fix", junk)
+    # a burst of 6 MB may make Zenoh drop what follows it: publish the fix until it is printed
+    assert wait_until(lambda: bus.publish_fix(make_fix()) is not None and not t.is_alive(), 15.0,
+                      step_s=0.3)  # fmt: skip
+    t.join(5.0)
+    err = capsys.readouterr().err
+    assert result == [0] and json.loads(out.getvalue())["type"] == "fix"
+    assert "ignored a payload" in err and "Traceback" not in err and "xxxx" not in err
+    assert len(err.splitlines()) <= 3 and len(err) < 1000

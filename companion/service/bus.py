@@ -320,6 +320,25 @@ class FixBus:
 # --- companion listen --------------------------------------------------------------------------
 
 
+MAX_PAYLOAD_BYTES = 65536  # a fix or a status is a few kB
+
+
+def payload_text(raw: bytes) -> tuple[str | None, str]:
+    """A payload as the JSON text to print, or (None, why not in a few words)."""
+    if len(raw) > MAX_PAYLOAD_BYTES:
+        return None, f"{len(raw)} bytes, more than {MAX_PAYLOAD_BYTES}"
+    try:
+        text = raw.decode("utf-8")
+        doc = json.loads(text)
+    except UnicodeDecodeError:
+        return None, f"{len(raw)} bytes, not UTF-8"
+    except (ValueError, RecursionError):
+        return None, f"{len(raw)} bytes, not JSON"
+    if not isinstance(doc, dict):
+        return None, "not a JSON object"
+    return text, ""
+
+
 def listen(
     settings: BusSettings,
     *,
@@ -339,7 +358,7 @@ def listen(
     out = out if out is not None else sys.stdout
     stop = stop or threading.Event()
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
-    inbox: queue.Queue[tuple[str, str]] = queue.Queue()
+    inbox: queue.Queue[tuple[str, bytes]] = queue.Queue()
 
     def left() -> float | None:
         return None if deadline is None else max(0.0, deadline - time.monotonic())
@@ -358,13 +377,15 @@ def listen(
                 return 0
             delay = min(2 * delay, _RETRY_MAX_S)
 
-    def on_sample(sample: Any) -> None:
-        inbox.put((str(sample.key_expr), sample.payload.to_string()))
+    def on_sample(sample: Any) -> None:  # Zenoh's thread: no decoding here, nothing to raise
+        inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
 
     def on_reply(reply: Any) -> None:
         ok = reply.ok
         if ok is not None:
-            inbox.put((str(ok.key_expr), ok.payload.to_string()))
+            inbox.put((str(ok.key_expr), ok.payload.to_bytes()))
+
+    warned_s, suppressed = -math.inf, 0
 
     printed = 0
     last: dict[str, str] = {}
@@ -381,8 +402,19 @@ def listen(
                 if remaining is not None and remaining <= 0:
                     break
                 try:
-                    key, payload = inbox.get(timeout=0.1 if remaining is None else min(0.1, remaining))
+                    key, raw = inbox.get(timeout=0.1 if remaining is None else min(0.1, remaining))
                 except queue.Empty:
+                    continue
+                payload, why = payload_text(raw)
+                if payload is None:  # a warning a second at most, never the bytes themselves
+                    now = time.monotonic()
+                    if now - warned_s >= 1.0:
+                        more = f" ({suppressed} more since the last warning)" if suppressed else ""
+                        print(f"companion listen: ignored a payload on {key[:200]}: {why}{more}",
+                              file=sys.stderr)
+                        warned_s, suppressed = now, 0
+                    else:
+                        suppressed += 1
                     continue
                 if last.get(key) == payload:
                     continue
