@@ -59,7 +59,8 @@ SETTINGS = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025,
 
 
 # companion replay reports each rest's final fix only (refined fixes are for the live service)
-REPLAY_SETTINGS = dataclasses.replace(SETTINGS, update_interval_s=math.inf)
+REPLAY_SETTINGS = dataclasses.replace(
+    SETTINGS, estimate=dataclasses.replace(SETTINGS.estimate, update_interval_s=math.inf))
 
 
 def time_batches(t, w, f, size: int, settings: PipelineSettings = SETTINGS) -> tuple[float, int]:

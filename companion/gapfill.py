@@ -29,6 +29,7 @@ FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
 CLUSTER_MAX = 128  # samples held at most before a cluster of gaps is filled with what there is
 FIT_S = 2.0  # the model is fitted on this much of the stream before the gap
 REFIT_S = 1.0  # and fitted again when it is older than this
+KEPT_ROWS = 64  # live rows gathered before they go into the history at once
 
 
 def fit_ar(x: np.ndarray, order: int = AR_ORDER) -> np.ndarray | None:
@@ -106,7 +107,9 @@ class GapFiller:
         self._ring = np.empty((self.history_len, 6))  # the newest samples out (real and filled)
         self._ring_pos = 0  # where the next one goes
         self._ring_size = 0
-        self._kept: list[list[float]] = []  # rows of keep_row() not yet in the ring
+        # rows out that needed no filling, not yet in the ring: the live path appends them one by
+        # one (fewer than KEPT_ROWS), they go into the ring in bulk when it is read or written
+        self.kept: list[list[float]] = []
         self.context = 0  # samples out since the run began or the last cut (unfilled gap)
         self.coef: np.ndarray | None = None
         self.coef_age = 0  # samples out since the model was fitted
@@ -135,17 +138,9 @@ class GapFiller:
             return self._ring[pos - k:pos].copy()
         return np.concatenate([self._ring[pos:], self._ring[:pos]])
 
-    def keep_row(self, x: list[float]) -> None:
-        """One real sample out that needed no filling (the live path's usual case); written to
-        the history in bulk (a numpy row assignment per sample costs more than the rest)."""
-        kept = self._kept
-        kept.append(x)
-        if len(kept) >= 64:
-            self._write_kept()
-
     def _write_kept(self) -> None:
-        if self._kept:
-            rows, self._kept = np.array(self._kept), []
+        if self.kept:
+            rows, self.kept = np.array(self.kept), []
             self._remember(rows)
 
     # ------------------------------------------------------------------ the reference
@@ -240,7 +235,7 @@ class GapFiller:
         self._remember(xs)
 
     def _remember(self, xs: np.ndarray) -> None:
-        if self._kept:
+        if self.kept:
             self._write_kept()
         cap, k = self.history_len, xs.shape[0]
         self.coef_age += k
