@@ -218,6 +218,49 @@ def test_corrupt_state_file_is_a_warning(tmp_path, caplog, content):
     assert any("state file" in r.message for r in caplog.records)
 
 
+def _saved(**changes) -> bytes:
+    d = make_fix().to_dict()
+    d.update(changes)
+    return json.dumps({"format": 1, "fix": d}).encode()
+
+
+@pytest.mark.parametrize(
+    "content, why",
+    [
+        (_saved(lon_deg="abc"), "lon_deg 'abc' is not a float"),
+        (_saved(t_start_s="a"), "t_start_s 'a' is not a float"),
+        (_saved(valid="false"), "valid 'false' is not a bool"),
+        (_saved(lon_deg=1e300), "lon_deg 1e+300 is outside"),
+        (_saved(samples=[1, 2]), "samples '[1, 2]' is not a int"),
+        (_saved(sigma_north_m=-5.0), "sigma_north_m -5.0 is outside"),
+        (_saved(lat_deg=True), "lat_deg 'True' is not a float"),
+        (b"[" * 60_000, "nested too deep"),
+    ],
+)
+def test_a_state_file_of_wrong_types_or_values_is_refused_in_one_line(tmp_path, caplog, content, why):
+    p = tmp_path / "last_fix.json"
+    p.write_bytes(content)
+    with caplog.at_level(logging.WARNING):
+        assert StateFile(p).load() is None
+    (line,) = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+    assert str(p) in line and why in line and "\n" not in line
+
+
+def test_a_state_file_that_is_not_a_small_regular_file_is_refused_at_once(tmp_path, caplog):
+    fifo, zero, big = tmp_path / "fifo", tmp_path / "zero", tmp_path / "big"
+    os.mkfifo(fifo)
+    zero.symlink_to("/dev/zero")
+    with open(big, "wb") as f:  # sparse: 400 MB on no disk
+        f.truncate(400 * 1024 * 1024)
+    for path, why in ((fifo, "not a regular file"), (zero, "not a regular file"), (big, "more than")):
+        caplog.clear()
+        t0 = time.monotonic()
+        with caplog.at_level(logging.WARNING):
+            assert StateFile(path).load() is None
+        assert time.monotonic() - t0 < 1.0
+        assert any(why in r.getMessage() and str(path) in r.getMessage() for r in caplog.records)
+
+
 def test_missing_state_file_is_no_fix(tmp_path):
     assert StateFile(tmp_path / "none.json").load() is None
 

@@ -10,8 +10,11 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 import os
+import stat
 import tempfile
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -46,31 +49,93 @@ class StateFile:
         return True
 
     def load(self) -> Fix | None:
-        """The saved fix with restored=True, or None (missing, unreadable or corrupt: a warning)."""
+        """The saved fix with restored=True, or None (missing, unreadable or corrupt: one warning
+        line naming the file). The file is input like any other: opened without blocking, only
+        a regular file, at most MAX_STATE_BYTES read, every field's type and range checked."""
         try:
-            text = self.path.read_text(encoding="utf-8")
+            data = read_small_file(self.path, MAX_STATE_BYTES)
         except FileNotFoundError:
             log.info("state file %s: none yet", self.path)
             return None
-        except (OSError, UnicodeDecodeError) as exc:
+        except (OSError, ValueError) as exc:
             log.warning("state file %s: cannot read (%s); starting without a fix", self.path, exc)
             return None
         try:
-            doc = json.loads(text)
+            doc = json.loads(data.decode("utf-8"))
             if not isinstance(doc, dict) or doc.get("format") != FORMAT_VERSION:
                 raise ValueError(f"not a format {FORMAT_VERSION} state file")
             d = doc["fix"]
             if not isinstance(d, dict):
                 raise ValueError("'fix' is not an object")
+            check_fix_fields(d)
             fix = Fix.from_dict(d)
-            if not isinstance(fix.lat_deg, (int, float)) or not -90 <= fix.lat_deg <= 90:
-                raise ValueError(f"lat_deg {fix.lat_deg!r} out of range")
             if not fix.valid:
                 raise ValueError("the saved fix is not valid")
-        except (ValueError, KeyError, TypeError) as exc:
-            log.warning("state file %s: corrupt (%s); starting without a fix", self.path, exc)
+        except (ValueError, KeyError, TypeError, RecursionError) as exc:
+            why = "nested too deep" if isinstance(exc, RecursionError) else str(exc)[:200]
+            log.warning("state file %s: corrupt (%s); starting without a fix", self.path, why)
             return None
         return dataclasses.replace(fix, restored=True)
+
+
+MAX_STATE_BYTES = 65536  # a fix is under 4 kB
+# Ranges of the fields a restored fix is checked against (what a fix can hold at all).
+_RANGES = {
+    "lat_deg": (-90.0, 90.0), "lon_deg": (-180.0, 360.0), "alt_m": (-1000.0, 20000.0),
+    "heading_deg": (0.0, 360.0), "roll_deg": (-180.0, 180.0), "pitch_deg": (-90.0, 90.0),
+    "t_start_s": (0.0, 1e12), "t_end_s": (0.0, 1e12), "samples": (0, 10**12),
+    "corr_north_east": (-1.0, 1.0), "ellipse_azimuth_deg": (-360.0, 360.0),
+}
+
+
+def check_fix_fields(d: dict[str, Any]) -> None:
+    """ValueError unless every Fix field in d has its type (bool is not a number, a number not a
+    bool) and a finite value in range; sigmas and ellipse axes must be >= 0."""
+    hints = typing.get_type_hints(Fix)
+    for f in dataclasses.fields(Fix):
+        if f.name not in d:
+            if f.default is dataclasses.MISSING:
+                raise ValueError(f"{f.name} is missing")
+            continue
+        v, hint = d[f.name], hints[f.name]
+        optional = type(None) in typing.get_args(hint)
+        base = next((a for a in typing.get_args(hint) if a is not type(None)), hint)
+        if v is None:
+            if optional or base is float:  # JSON null is how an unknown float is written
+                continue
+            raise ValueError(f"{f.name} is null")
+        if base is bool:
+            ok = isinstance(v, bool)
+        elif base is int:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        elif base is float:
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        else:
+            ok = isinstance(v, base)
+        if not ok:
+            raise ValueError(f"{f.name} {str(v)[:40]!r} is not a {getattr(base, '__name__', base)}")
+        lo, hi = _RANGES.get(f.name, (0.0, math.inf) if f.name.startswith(("sigma_", "ellipse_"))
+                             else (-math.inf, math.inf))
+        if base in (int, float) and not lo <= v <= hi:
+            raise ValueError(f"{f.name} {v!r} is outside [{lo}, {hi}]")
+
+
+def read_small_file(path: Path, limit: int) -> bytes:
+    """A regular file's bytes, at most limit: opened without blocking (a FIFO would wait for a
+    writer), refused unless regular (a link to /dev/zero never ends), refused when larger."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError("not a regular file")
+        if st.st_size > limit:
+            raise ValueError(f"{st.st_size} bytes, more than {limit}")
+        data = os.read(fd, limit + 1)
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise ValueError(f"more than {limit} bytes")
+    return data
 
 
 def write_atomic(path: Path, data: bytes) -> None:
