@@ -14,6 +14,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from companion.locators import key_prefix_error, locator_error
 from companion.nav import Landmark
 from companion.nav.longitude import DEFAULT_MAX_RANGE_M
 from companion.settings import DetectorSettings, EstimateSettings, PipelineSettings, check_field, spec
@@ -192,9 +193,14 @@ def _check_semantics(cfg: Config) -> None:
         raise ConfigError(f"landmark.name: names must be unique, got {names}")
     if cfg.service.record_tlog is not None and not cfg.service.record_tlog.strip():
         raise ConfigError("service.record_tlog: empty path (leave the key out to record nothing)")
-    prefix = cfg.zenoh.key_prefix
-    if not prefix or prefix.startswith("/") or prefix.endswith("/") or any(c in prefix for c in "*$?#"):
-        raise ConfigError(f"zenoh.key_prefix: {prefix!r} must be a plain key: no wildcards, no edge '/'")
+    why = key_prefix_error(cfg.zenoh.key_prefix)
+    if why is not None:
+        raise ConfigError(f"zenoh.key_prefix: {cfg.zenoh.key_prefix!r} {why}")
+    for label, eps in (("connect", cfg.zenoh.connect), ("listen", cfg.zenoh.listen)):
+        for ep in eps:
+            why = locator_error(ep)
+            if why is not None:
+                raise ConfigError(f"zenoh.{label}: {ep!r} {why}")
 
 
 def parse_config(data: dict[str, Any]) -> Config:

@@ -72,6 +72,11 @@ def test_default_toml_documents_every_key_with_the_real_default():
         ({"service": {"record_tlog": 3}}, "service.record_tlog: expected a string"),
         ({"imu": 3}, "imu: expected a table"),
         ({"detector": {"max_outage_s": 0.5}}, r"detector.max_outage_s: 0.5 is outside \[1.0"),
+        ({"zenoh": {"key_prefix": "a//b"}}, "zenoh.key_prefix: 'a//b' must not begin or end"),
+        ({"zenoh": {"key_prefix": "garbage/"}}, "zenoh.key_prefix: 'garbage/' must not begin or end"),
+        ({"zenoh": {"connect": ["tcp/127.0.0.1:99999"]}}, "zenoh.connect: .* port in 1..65535"),
+        ({"zenoh": {"listen": ["garbage/"]}}, "zenoh.listen: 'garbage/' protocol 'garbage' is not one of"),
+        ({"zenoh": {"connect": ["tcp/999.1.1.1:7447"]}}, "'999.1.1.1' is not an IP address or host name"),
     ],
 )
 def test_mistakes_name_the_key(doc, message):

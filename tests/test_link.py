@@ -342,11 +342,23 @@ def test_tcp_to_a_host_that_does_not_answer_fails_within_the_link_timeout():
         ({"url": "udpin:127.0.0.1:14550", "signing_key_hex": "abc"}, "64 hex digits"),
         ({"url": "udpin:127.0.0.1:14550", "imu_messages": ("IMU9",)}, "IMU9"),
         ({"url": "udpin:127.0.0.1:14550", "source_system": 0}, "source_system"),
+        ({"url": "udpin:999.1.1.1:9999"}, "'999.1.1.1' in 'udpin:999.1.1.1:9999' is not an IP address"),
+        ({"url": "hello world"}, "neither .* nor a serial device"),
+        ({"url": "udpout:127.0.0.1:70000"}, "port 1..65535"),
+        ({"url": "tcp:bad_host!:5760"}, "not an IP address or host name"),
+        ({"url": "/etc/passwd"}, "not a serial device"),
+        ({"url": "/dev/ttyUSB0,fast"}, "neither"),
     ],
 )
 def test_bad_settings_are_one_line_errors(kwargs, match):
     with pytest.raises(LinkError, match=match):
         LinkSettings(**kwargs)
+
+
+@pytest.mark.parametrize("url", ["udpout:localhost:14550", "tcp:127.0.0.2:5760", "udpin:[::1]:14550",
+                                 "/dev/ttyACM9,921600", "udpin:0.0.0.0:14550"])
+def test_addresses_that_may_work_later_are_accepted(url):
+    assert LinkSettings(url=url).url == url  # a host name, a device not plugged in yet
 
 
 def test_open_failure_does_not_raise():

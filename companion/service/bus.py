@@ -21,6 +21,7 @@ from typing import Any, TextIO
 import zenoh
 
 from companion.fix import Fix
+from companion.locators import key_prefix_error, locator_error
 
 log = logging.getLogger(__name__)
 
@@ -33,14 +34,9 @@ class BusError(ValueError):
 
 
 def _check_prefix(prefix: str) -> None:
-    if (
-        not isinstance(prefix, str)
-        or not prefix
-        or prefix.startswith("/")
-        or prefix.endswith("/")
-        or any(c in prefix for c in "*$?#")
-    ):
-        raise BusError(f"zenoh.key_prefix: {prefix!r} must be a plain key: no wildcards, no edge '/'")
+    why = key_prefix_error(prefix)
+    if why is not None:
+        raise BusError(f"zenoh.key_prefix: {prefix!r} {why}")
 
 
 @dataclass(frozen=True)
@@ -60,8 +56,9 @@ class BusSettings:
             raise BusError(f"zenoh.mode: {self.mode!r} is not one of {', '.join(ZENOH_MODES)}")
         for label, eps in (("connect", self.connect), ("listen", self.listen)):
             for ep in eps:
-                if not isinstance(ep, str) or "/" not in ep:
-                    raise BusError(f"zenoh.{label}: {ep!r} is not a locator like 'tcp/127.0.0.1:7447'")
+                why = locator_error(ep)
+                if why is not None:
+                    raise BusError(f"zenoh.{label}: {ep!r} {why}")
         if self.mode == "client" and not self.connect and not self.multicast_scouting:
             raise BusError("zenoh.connect: client mode needs a router endpoint (or multicast_scouting)")
         if not self.retry_s > 0:

@@ -9,8 +9,12 @@ pymavlink; the IMU stream stays numpy columns (LinkPoll.decode), so 1 kHz costs 
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import logging
+import os
+import re
 import socket
+import stat
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -59,6 +63,43 @@ class LinkError(ValueError):
     """Bad link settings (URL, ids, key), in one line."""
 
 
+_HOSTNAME_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
+
+
+def check_url(url: str) -> None:
+    """LinkError unless url can ever work: scheme:host:port with an IP address (a hostname too
+    where we connect out) and a port in 1..65535, or the absolute path of a serial device
+    (optionally ,baud) that is a character device once it exists (a port that is not plugged
+    in yet is waited for)."""
+    if url.startswith(_URL_PREFIXES):
+        scheme, host_port = url.split(":", 1)
+        host, _, port = host_port.rpartition(":")
+        host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise LinkError(f"mavlink.url: {url!r} needs host:port (port 1..65535) after {scheme}:")
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            numeric = all(p.isdigit() for p in host.split("."))
+            listens = scheme in ("udpin", "tcpin")
+            if listens or numeric or not all(_HOSTNAME_LABEL.match(p) for p in host.split(".")):
+                what = "an IP address" if listens else "an IP address or host name"
+                raise LinkError(f"mavlink.url: {host!r} in {url!r} is not {what}") from None
+        return
+    path, _, baud = url.partition(",")
+    if not path.startswith("/") or (baud and not baud.isdigit()):
+        raise LinkError(f"mavlink.url: {url!r} is neither {', '.join(_URL_PREFIXES)}host:port nor a "
+                        f"serial device (/dev/ttyUSB0,921600)")
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return  # not plugged in yet: the link retries
+    except OSError as exc:
+        raise LinkError(f"mavlink.url: {path!r}: {exc.strerror}") from None
+    if not stat.S_ISCHR(mode):
+        raise LinkError(f"mavlink.url: {path!r} is not a serial device (not a character device)")
+
+
 def result_name(result: int) -> str:
     """MAV_RESULT number -> its name (MAV_RESULT_FAILED -> 'FAILED')."""
     entry = mavlink2.enums["MAV_RESULT"].get(result)
@@ -96,15 +137,7 @@ class LinkSettings:
         url = self.url
         if not isinstance(url, str) or not url:
             raise LinkError("mavlink.url: empty connection string")
-        if url.startswith(_URL_PREFIXES):
-            host_port = url.split(":", 1)[1]
-            host, _, port = host_port.rpartition(":")
-            if not host or not port.isdigit() or not 0 < int(port) < 65536:
-                raise LinkError(f"mavlink.url: {url!r} needs host:port after the scheme")
-        elif ":" in url and not url.startswith("/"):
-            raise LinkError(
-                f"mavlink.url: {url!r} is neither {', '.join(_URL_PREFIXES)}host:port nor a serial device"
-            )
+        check_url(url)
         for label, v in (("source_system", self.source_system), ("source_component", self.source_component)):
             if not 1 <= v <= 255:
                 raise LinkError(f"mavlink.{label}: {v} outside 1..255")
