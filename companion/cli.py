@@ -11,7 +11,9 @@ import sys
 from collections.abc import Sequence
 
 from companion import __version__
-from companion.config import ConfigError, load_config
+
+# Nothing heavy is imported before main() runs (numpy, pymavlink, zenoh come with the subcommand):
+# Ctrl-C during start-up ends in main's handler (exit 130), never in a traceback.
 
 EXIT_UNREADABLE = 1
 EXIT_USAGE = 2
@@ -46,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _replay(args) -> int:
+    from companion.config import load_config
     from companion.replay import format_table, replay_log
     from companion.wire.reader import TlogError
 
@@ -65,12 +68,14 @@ def _replay(args) -> int:
 
 
 def _run(args) -> int:
+    from companion.config import load_config
     from companion.service.run import run_service
 
     return run_service(load_config(args.config), log_level=args.log_level)
 
 
 def _listen(args) -> int:
+    from companion.config import load_config
     from companion.service.bus import BusSettings, listen
 
     cfg = load_config(args.config)
@@ -79,8 +84,12 @@ def _listen(args) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        parser = _parser()
+        args = parser.parse_args(argv)
+        from companion.config import ConfigError
+    except KeyboardInterrupt:
+        return 130
     handler = {"replay": _replay, "run": _run, "listen": _listen}[args.command]
     try:
         return handler(args)

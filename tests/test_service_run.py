@@ -305,7 +305,9 @@ def test_gps_input_while_at_rest_and_never_after_the_drive_off(live, sim):
 # --- signals ---------------------------------------------------------------------------------
 
 
-def test_sigterm_ends_companion_run_within_2_s(sim, tmp_path):
+@pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_or_sighup_ends_companion_run_within_2_s_and_sigusr1_logs_the_status(
+        sim, tmp_path, stop_signal):
     port, zport = free_udp_port(), free_tcp_port()
     cfg = tmp_path / "run.toml"
     cfg.write_text(
@@ -327,8 +329,11 @@ def test_sigterm_ends_companion_run_within_2_s(sim, tmp_path):
         with emulator_process(sim.tlog, f"udpout:127.0.0.1:{port}", "--speed", "1") as emu:
             # Mid-stream: IMU flowing, pipeline running.
             assert wait_until(lambda: any("IMU stream: HIGHRES_IMU" in x for x in lines), 10.0)
+            proc.send_signal(signal.SIGUSR1)
+            assert wait_until(lambda: any("status: {" in x for x in lines), 5.0)
+            assert proc.poll() is None  # SIGUSR1 only reports
             t0 = time.monotonic()
-            proc.send_signal(signal.SIGTERM)
+            proc.send_signal(stop_signal)
             rc = proc.wait(timeout=5.0)
             elapsed = time.monotonic() - t0
             assert emu.poll() is None  # the vehicle is still there: the service left on its own

@@ -10,6 +10,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import json
 import logging
 import math
 import signal
@@ -532,9 +533,13 @@ def run_service(
         print(f"companion run: error: {exc}", file=sys.stderr)
         return 2
     previous: dict[int, Any] = {}
+    report = threading.Event()
     if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        # SIGHUP stops it as SIGTERM does (a closed terminal, systemd's reload is not configured);
+        # SIGUSR1 logs one status line.
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
+        previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda *_: report.set())
     try:
         service.start()
         log.info(
@@ -545,6 +550,11 @@ def run_service(
         )
         while not stop.is_set():
             service.step(POLL_S)
+            if report.is_set():
+                report.clear()
+                st = service.status()
+                brief = {k: st[k] for k in ("state", "imu_time_s", "fix", "inject")}
+                log.info("status: %s", json.dumps(brief, default=str, separators=(",", ":")))
         log.info("companion run: stopping")
     finally:
         service.close()
