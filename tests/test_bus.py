@@ -234,6 +234,7 @@ def _saved(**changes) -> bytes:
         (_saved(samples=[1, 2]), "samples '[1, 2]' is not a int"),
         (_saved(sigma_north_m=-5.0), "sigma_north_m -5.0 is outside"),
         (_saved(lat_deg=True), "lat_deg 'True' is not a float"),
+        (_saved(lat_deg=None), "lat_deg is null"),  # found by tests/test_fuzz.py: NaN restored as valid
         (b"[" * 60_000, "nested too deep"),
     ],
 )

@@ -79,6 +79,10 @@ class StateFile:
 
 
 MAX_STATE_BYTES = 65536  # a fix is under 4 kB
+KNOWN_IN_A_VALID_FIX = frozenset({
+    "lat_deg", "lon_deg", "heading_deg", "roll_deg", "pitch_deg", "sigma_lat_deg", "sigma_lon_deg",
+    "sigma_heading_deg", "sigma_north_m", "sigma_east_m", "t_start_s", "t_end_s",
+})
 # Ranges of the fields a restored fix is checked against (what a fix can hold at all).
 _RANGES = {
     "lat_deg": (-90.0, 90.0), "lon_deg": (-180.0, 360.0), "alt_m": (-1000.0, 20000.0),
@@ -101,7 +105,9 @@ def check_fix_fields(d: dict[str, Any]) -> None:
         optional = type(None) in typing.get_args(hint)
         base = next((a for a in typing.get_args(hint) if a is not type(None)), hint)
         if v is None:
-            if optional or base is float:  # JSON null is how an unknown float is written
+            # JSON null is how an unknown float is written, but a fix handed to an autopilot
+            # knows where it is and how well
+            if (optional or base is float) and f.name not in KNOWN_IN_A_VALID_FIX:
                 continue
             raise ValueError(f"{f.name} is null")
         if base is bool:
