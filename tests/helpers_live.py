@@ -88,7 +88,7 @@ def live_config(base: dict, udp_port: int, **sections: dict) -> Config:
 
 def run_live(
     tlog: Path, make_config: Callable[[int], Config], *emulator_args: str, relay: dict | None = None,
-    on_start: Callable[[], Any] | None = None,
+    on_start: Callable[[], Any] | None = None, speed: float = SPEED,
 ) -> tuple[list[Any], int]:
     """run_service in a thread, the emulator replaying tlog at SPEED to it (through a LossyRelay
     with these arguments, if given; on_start() called first, once the service listens); after the
@@ -115,7 +115,7 @@ def run_live(
         host, to = "127.0.0.1", port
         if relay is not None:
             host, to = stack.enter_context(LossyRelay((host, 0), (host, port), **relay)).listen_address
-        with emulator_process(tlog, f"udpout:{host}:{to}", "--speed", str(SPEED),
+        with emulator_process(tlog, f"udpout:{host}:{to}", "--speed", str(speed),
                               "--linger", "0.5", *emulator_args) as emu:  # fmt: skip
             assert emu.wait(60) == 0
     assert not thread.is_alive(), "the service did not stop"

@@ -49,8 +49,9 @@ def test_a_lossy_radio_still_gets_origin_home_and_gps_input_only_at_rest(sim, dr
             assert wait_until(lambda: tcp_listening(zport), 10.0)
             subscribed.append(stack.enter_context(zenoh_subscriber(zport, PREFIX)))
 
+        # 10x: a command and its answer through a busy machine take less wall time than a retry
         events, rc = run_live(d / "rest.tlog", make_config, "--record", str(record), relay=relay,
-                              on_start=subscribe)  # fmt: skip
+                              on_start=subscribe, speed=10.0)  # fmt: skip
         got = subscribed[0]
         wait_until(lambda: any(p.get("type") == "fix" for p in got), 5.0)
     assert rc == 0
