@@ -1,10 +1,11 @@
 """Longitude from a sighted landmark, judged by geographiclib's Direct problem (independent truth)."""
 
+import itertools
 import math
 
 import pytest
 from geographiclib.geodesic import Geodesic
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from companion.nav import (
@@ -30,7 +31,25 @@ def east_metres(lat_deg, dlon_rad):
     return n * math.cos(r(lat_deg)) * dlon_rad
 
 
+def second_point_sees_it(lat, lon, lat0, lon0, azimuth, max_range_m) -> bool:
+    """Does a point of latitude lat other than lon (more than 1 km from it), within max_range_m
+    of the landmark, see it at the same azimuth? Sign changes of the azimuth error along the
+    parallel, by geographiclib."""
+    reach_deg = math.degrees(max_range_m / max(east_metres(lat, 1.0), 1.0))  # range, as longitude
+    grid = [lon + 2.5 * reach_deg * (k / 1000.0 - 1.0) for k in range(2001)]
+    errs = []
+    for x in grid:
+        g = GEOD.Inverse(lat, x, lat0, lon0)
+        errs.append(((g["azi1"] - azimuth + 180.0) % 360.0 - 180.0, g["s12"], x))
+    for (e1, s1, x1), (e2, s2, _) in itertools.pairwise(errs):
+        near = abs(e1) < 90 and abs(e2) < 90 and min(s1, s2) <= max_range_m
+        if near and e1 * e2 <= 0 and abs(east_metres(lat, r(x1 - lon))) > 1e3:
+            return True
+    return False
+
+
 @settings(max_examples=150, deadline=None)
+@example(lat=-80.0, lon=0.0, azimuth=92.8671875, distance=30990.0)  # a second point 51 km away
 @given(
     lat=st.floats(-80, 80),
     lon=st.floats(-179, 179),
@@ -45,11 +64,11 @@ def test_geodesic_solver_recovers_a_direct_position_to_a_millimetre(lat, lon, az
         # the sighting bounds the range: the user knows the landmark is not 3x farther
         sol = solve_longitude(r(lat0), r(lon0), r(lat), r(azimuth), max_range_m=2 * distance + 20e3)
     except IllConditionedError:
-        # Only where the geodesic grazes the parallel (toward +-90 deg, far from the landmark) or
-        # where meridians converge so fast that a second point sees the same azimuth (polar, far).
+        # Only where it really is: another point of the parallel, within the range, sees the
+        # landmark at the same azimuth (geographiclib's Inverse along the parallel), or the line
+        # grazes the parallel (toward +-90 deg, far from the landmark).
         grazing = abs(math.cos(r(azimuth))) < 0.5 and distance > 50e3
-        polar = abs(lat) > 70 and distance > 300e3
-        assert grazing or polar
+        assert grazing or second_point_sees_it(lat, lon, lat0, lon0, azimuth, 2 * distance + 20e3)
         return
     dlon = (sol.lon_rad - r(lon) + math.pi) % (2 * math.pi) - math.pi
     # 1 mm, plus what double-precision azimuths (~4e-15 rad, geographiclib's own round-off)
