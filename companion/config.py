@@ -158,7 +158,7 @@ def _build(cls, table: Any, path: str):
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in table:
         if key not in fields:
-            raise ConfigError(f"{path}.{key}: unknown key (known: {', '.join(sorted(fields))})")
+            raise ConfigError(f"{path}.{_name(key)}: unknown key (known: {', '.join(sorted(fields))})")
     kwargs = {}
     for name, f in fields.items():
         key = f"{path}.{name}"
@@ -203,12 +203,17 @@ def _check_semantics(cfg: Config) -> None:
                 raise ConfigError(f"zenoh.{label}: {ep!r} {why}")
 
 
+def _name(key: str) -> str:
+    """A key as it can be shown in one line: as written when plain, quoted otherwise."""
+    return key if key.isidentifier() else repr(key)
+
+
 def parse_config(data: dict[str, Any]) -> Config:
     """A Config from a parsed TOML document (a dict), strictly checked."""
     kwargs: dict[str, Any] = {}
     for section, value in data.items():
         if section not in _SECTIONS:
-            raise ConfigError(f"{section}: unknown section (known: {', '.join(_SECTIONS)})")
+            raise ConfigError(f"{_name(section)}: unknown section (known: {', '.join(_SECTIONS)})")
         if section == "landmark":
             if not isinstance(value, list):
                 raise ConfigError("landmark: expected [[landmark]] tables")

@@ -68,6 +68,8 @@ def test_default_toml_documents_every_key_with_the_real_default():
                         "sigma_bearing_deg": 0.1}]}, r"landmark\[0\].lat_deg: 95.0 is outside"),
         ({"landmark": {"name": "m"}}, "landmark: expected \\[\\[landmark\\]\\] tables"),
         ({"gnss": {}}, "gnss: unknown section"),
+        ({"\n": None}, r"'\\n': unknown section"),  # found by tests/test_fuzz.py: one line
+        ({"imu": {"a b": 1}}, r"imu.'a b': unknown key"),
         ({"vehicle": {"baro_altitude": 1}}, "vehicle.baro_altitude: expected true or false"),
         ({"service": {"record_tlog": 3}}, "service.record_tlog: expected a string"),
         ({"imu": 3}, "imu: expected a table"),
