@@ -1,4 +1,5 @@
-"""Lost IMU samples filled for the stationarity detector by autoregressive interpolation.
+"""Lost IMU samples filled by autoregressive interpolation, so that the stationarity detector and
+the segment means see a uniform stream.
 
 Engine or rotor vibration is thousands of times a navigation-grade gyro's noise. The detector's
 low-pass works on consecutive samples: a lost one shifts the vibration's phase inside its window,
@@ -9,9 +10,11 @@ model's prediction error over the neighbourhood (Janssen, Veldhuis & Vries, "Ada
 interpolation of discrete-time signals that can be modeled as autoregressive processes", IEEE
 Trans. ASSP 34(2), 1986). Sinusoids and harmonics are then filled to within the noise.
 
-Fills feed only the detector: the segment statistics use the samples that arrived (the pipeline
-gets each output row with a flag). A run of more than FILL_MAX_S of lost samples is not filled;
-the pipeline then bridges or ends the rest (companion.pipeline._gap).
+The fills feed the detector and the segment means (a mean of vibration samples with one missing
+does not vanish) but are not counted as samples: each output row carries a flag. A run of more
+than FILL_MAX_S of lost samples, or one without AR_ORDER samples of context before it, is not
+filled: the pipeline then bridges it or ends the rest (companion.pipeline._gap). Until a first
+model exists, lost samples get straight lines.
 
 State (:class:`GapFiller`): the last samples out (real and filled, for the model and as the
 context before a gap), the model and how many samples ago it was fitted, and the open cluster

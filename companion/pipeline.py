@@ -3,9 +3,11 @@
 Driven only by the IMU message clock; any split of the stream into batches gives the same events.
 One Pipeline per IMU stream (the ingestion never mixes IMUs).
 
-Flow per sample: drop non-finite and repeated-time samples; a clock gap or a backwards clock ends
-the run (the rest cannot be assumed across it) and the sample rate is measured again from the next
-RATE_SAMPLES samples; the stationarity detector (companion.stationarity) decides rest or motion;
+Flow per sample: drop non-finite and repeated-time samples; lost samples are filled
+(companion.gapfill); a longer gap is bridged, an outage at rest up to ``[detector] max_outage_s``
+is bridged when the means before and after agree, anything else (or a backwards clock) ends the
+run and the sample rate is measured again from the next RATE_SAMPLES samples; the stationarity
+detector (companion.stationarity) decides rest or motion;
 samples of a rest, less the first and last ``edge_trim_s``, go into the segment statistics
 (companion.segment); after ``min_rest_s`` of used samples and then every ``update_interval_s`` a
 refined fix (companion.estimate) is emitted, and a final one when the rest ends.
