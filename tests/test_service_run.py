@@ -261,9 +261,11 @@ def test_origin_then_home_reach_the_vehicle_and_are_confirmed(live):
     assert origin[0]["fields"]["x"] == round(first.lat_deg * 1e7)
     assert origin[0]["fields"]["y"] == round(first.lon_deg * 1e7)
     assert origin[0]["fields"]["z"] == pytest.approx(first.alt_m)
-    # float32 degrees in COMMAND_LONG: ~1e-6 deg at 48 deg
-    assert home[0]["fields"]["param5"] == pytest.approx(first.lat_deg, abs=2e-6)
-    assert home[0]["fields"]["param6"] == pytest.approx(first.lon_deg, abs=2e-6)
+    # Home goes out once the origin is confirmed, with the fix current then: the first valid one,
+    # or a later one of the same rest when the answer took longer than update_interval_s (a busy
+    # machine). float32 degrees in COMMAND_LONG: ~1e-6 deg at 48 deg.
+    lat, lon = home[0]["fields"]["param5"], home[0]["fields"]["param6"]
+    assert any(abs(lat - f.lat_deg) < 2e-6 and abs(lon - f.lon_deg) < 2e-6 for f in valid)
     assert live.record.index(origin[0]) < live.record.index(home[0])  # Copter: origin first
     outcomes = {(e.action, e.outcome) for e in live.service.of(InjectEvent)}
     assert {("origin", "confirmed"), ("home", "confirmed")} <= outcomes
