@@ -1,5 +1,5 @@
-"""Zenoh key prefixes and locators checked before a session is opened: an address that can never
-work is a bad config (exit 2, one line), not a warning repeated forever by the Rust library."""
+"""Addresses checked before anything is opened (Zenoh key prefixes and locators, hosts of MAVLink
+URLs): one that can never work is a bad config (exit 2, one line), not a warning repeated forever."""
 
 from __future__ import annotations
 
@@ -23,15 +23,21 @@ def key_prefix_error(prefix: object) -> str | None:
     return None
 
 
-def host_error(host: str) -> str | None:
-    """Why host is neither an IP address nor a host name (RFC 1123)."""
+def is_ip_address(host: str) -> bool:
+    """An IPv4 or IPv6 address (the latter possibly in brackets)."""
     h = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     try:
         ipaddress.ip_address(h)
-        return None
     except ValueError:
-        pass
-    labels = h.split(".")
+        return False
+    return True
+
+
+def host_error(host: str) -> str | None:
+    """Why host is neither an IP address nor a host name (RFC 1123)."""
+    if is_ip_address(host):
+        return None
+    labels = host.split(".")
     if all(p.isdigit() for p in labels) or not all(_LABEL.match(p) for p in labels):
         return f"{host!r} is not an IP address or host name"
     return None

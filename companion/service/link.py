@@ -9,10 +9,8 @@ pymavlink; the IMU stream stays numpy columns (LinkPoll.decode), so 1 kHz costs 
 from __future__ import annotations
 
 import contextlib
-import ipaddress
 import logging
 import os
-import re
 import socket
 import stat
 import time
@@ -24,6 +22,7 @@ import numpy as np
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.locators import host_error, is_ip_address
 from companion.service.record import TlogRecorder
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 from companion.wire.heartbeat import is_autopilot
@@ -63,9 +62,6 @@ class LinkError(ValueError):
     """Bad link settings (URL, ids, key), in one line."""
 
 
-_HOSTNAME_LABEL = re.compile(r"^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$")
-
-
 def check_url(url: str) -> None:
     """LinkError unless url can ever work: scheme:host:port with an IP address (a hostname too
     where we connect out) and a port in 1..65535, or the absolute path of a serial device
@@ -74,17 +70,13 @@ def check_url(url: str) -> None:
     if url.startswith(_URL_PREFIXES):
         scheme, host_port = url.split(":", 1)
         host, _, port = host_port.rpartition(":")
-        host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
         if not host or not port.isdigit() or not 0 < int(port) < 65536:
             raise LinkError(f"mavlink.url: {url!r} needs host:port (port 1..65535) after {scheme}:")
-        try:
-            ipaddress.ip_address(host)
-        except ValueError:
-            numeric = all(p.isdigit() for p in host.split("."))
-            listens = scheme in ("udpin", "tcpin")
-            if listens or numeric or not all(_HOSTNAME_LABEL.match(p) for p in host.split(".")):
-                what = "an IP address" if listens else "an IP address or host name"
-                raise LinkError(f"mavlink.url: {host!r} in {url!r} is not {what}") from None
+        if scheme in ("udpin", "tcpin") and not is_ip_address(host):  # we listen: no name to look up
+            raise LinkError(f"mavlink.url: {host!r} in {url!r} is not an IP address")
+        why = host_error(host)
+        if why is not None:
+            raise LinkError(f"mavlink.url: {why} in {url!r}")
         return
     path, _, baud = url.partition(",")
     if not path.startswith("/") or (baud and not baud.isdigit()):
