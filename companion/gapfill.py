@@ -110,7 +110,7 @@ class GapFiller:
         self._ring = np.empty((self.history_len, 6))  # the newest samples out (real and filled)
         self._ring_pos = 0  # where the next one goes
         self._ring_size = 0
-        # rows out that needed no filling, not yet in the ring: the live path appends them one by
+        # rows out that needed no filling, not yet in the ring: take_clean() appends them one by
         # one (fewer than KEPT_ROWS), they go into the ring in bulk when it is read or written
         self.kept: list[list[float]] = []
         self.context = 0  # samples out since the run began or the last cut (unfilled gap)
@@ -271,7 +271,7 @@ class GapFiller:
         k_odd = 0  # the next entry of odd to consider
         i = 0
         while i < n:
-            if not self.pending_t and self.t_last is not None and self._step_ok(float(t_s[i])):
+            if self._step_ok(float(t_s[i])):
                 while k_odd < odd.shape[0] and odd[k_odd] <= i:
                     k_odd += 1
                 j = int(odd[k_odd]) if k_odd < odd.shape[0] else n
@@ -293,8 +293,19 @@ class GapFiller:
         return (*_join(parts_t, parts_x, parts_r), n, None)
 
     def _step_ok(self, t_s: float) -> bool:
-        """One period after the newest sample in (nothing lost, the clock went forward)."""
-        return t_s > self.t_last and not self.missing_before(t_s)
+        """Nothing held, and t_s one period after the newest sample in (nothing lost)."""
+        last = self.t_last
+        return (last is not None and not self.pending_t and t_s > last
+                and round((t_s - last) / self.period_s) <= 1)
+
+    def take_clean(self, t_s: float, x: list[float]) -> bool:
+        """The live path's usual case, without numpy: a sample that needs no filling is taken
+        (True; it goes out as it is) or not (False: push() it)."""
+        if not self._step_ok(t_s) or len(self.kept) >= KEPT_ROWS:
+            return False
+        self.t_last = t_s
+        self.kept.append(x)
+        return True
 
 
 def _hold(xs: np.ndarray, real: np.ndarray) -> np.ndarray:

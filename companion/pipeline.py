@@ -24,7 +24,7 @@ import numpy as np
 
 from companion.estimate import StreamFacts, estimate_fix
 from companion.fix import Fix
-from companion.gapfill import KEPT_ROWS, GapFiller
+from companion.gapfill import GapFiller
 from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
 from companion.settings import PipelineSettings
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
@@ -554,12 +554,7 @@ class Pipeline:
             return
         x = wi + fi
         filler = run.filler
-        last = filler.t_last
-        # the usual case, inline: one period on (GapFiller.missing_before is 0), nothing held
-        if last is not None and ti > last and not filler.pending_t and round(
-                (ti - last) / filler.period_s) <= 1 and len(filler.kept) < KEPT_ROWS:
-            filler.t_last = ti
-            filler.kept.append(x)
+        if filler.take_clean(ti, x):  # the usual case: nothing lost, nothing held
             self._one_row(run, ti, x, True, events)
             return
         rows, gap = filler.push(ti, np.array(x))

@@ -380,8 +380,8 @@ class LiveService:
     # --- injection -------------------------------------------------------------------------------
 
     def _note_armed(self, armed: bool) -> None:
-        newest_s = self.ingest.newest_time_s(self.chosen) if self.chosen is not None else None
-        if armed and self.chosen is not None and newest_s is not None:
+        newest_s = self.ingest.newest_time_s(self.chosen) if armed and self.chosen is not None else None
+        if newest_s is not None:
             self.pipelines.note_armed(self.chosen, newest_s)  # no rest survives an outage with arming
         if armed != self.armed:
             self.armed = armed
