@@ -916,8 +916,8 @@ class Pipeline:
         if stats.n >= 2 and stats.t_last_s - stats.t_first_s >= self.settings.estimate.min_rest_s:
             self._emit_fix(run, seg, True, events)
         self._counters.segments += 1
-        events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n,
-                                   cause))
+        events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n_real,
+                                   cause))  # the samples that arrived, as Fix.samples counts them
 
     def _set_state(self, state: str, t_s: float, events) -> None:
         if state != self._state:

@@ -401,6 +401,10 @@ def test_live_service_batches_of_one_sample_give_the_replay_events(taxi_rest_dri
     c = p.counters
     # filled: the 14 lost, the burst of 30 and the NaN sample (dropped, then filled)
     assert c.samples_filled == 45 and c.gaps_bridged == 1 and c.outages_bridged == 1
+    # a rest's samples are those that arrived, in its final fix and in its end event alike
+    ends = of(whole, SegmentEnded)
+    finals = [e.fix for e in of(whole, FixUpdate) if e.final]
+    assert finals and {f.samples for f in finals} <= {e.samples_used for e in ends}
     kinds = {type(e).__name__ for e in whole}
     assert kinds == {"StateChanged", "MotionStarted", "FixUpdate", "SegmentEnded"}
 
