@@ -76,14 +76,20 @@ class _Gnss:
         )
 
 
+def _by_sender(a: np.ndarray):
+    """(sysid, compid), rows: the decoded rows of one message, per sender."""
+    sender = a["_sysid"].astype(np.int64) * 256 + a["_compid"]
+    for key in np.unique(sender).tolist():
+        yield divmod(key, 256), a[sender == key]
+
+
 def _take_baro(baros: dict[tuple[int, int], BaroLog], arrays: dict[str, np.ndarray]) -> None:
     """SCALED_PRESSURE rows per sender (sysid, compid): the IMU's autopilot is chosen at the end."""
     a = arrays.get("SCALED_PRESSURE")
     if a is None or not a.size:
         return
-    sender = a["_sysid"].astype(np.int64) * 256 + a["_compid"]
-    for key in np.unique(sender).tolist():
-        baros.setdefault(divmod(key, 256), BaroLog()).take(a[sender == key])
+    for sender, rows in _by_sender(a):
+        baros.setdefault(sender, BaroLog()).take(rows)
 
 
 def _with_altitude(fix: Fix, cfg: Config, ingest: ImuIngest, key: StreamKey, epoch: int,
@@ -107,9 +113,7 @@ def _armed_imu_times_s(imu: np.ndarray, armed_pos: np.ndarray,
     out: dict[tuple[int, int], list[float]] = {}
     clock = "time_boot_ms" if "time_boot_ms" in imu.dtype.names else "time_usec"
     scale = 1e-3 if clock == "time_boot_ms" else 1e-6
-    sender = imu["_sysid"].astype(np.int64) * 256 + imu["_compid"]
-    for key in np.unique(sender).tolist():
-        mine = imu[sender == key]
+    for sender, mine in _by_sender(imu):
         t = mine[clock].astype(np.float64) * scale
         i = np.searchsorted(mine["_pos"], armed_pos) - 1
         ok = i >= 0
@@ -117,7 +121,7 @@ def _armed_imu_times_s(imu: np.ndarray, armed_pos: np.ndarray,
         silent = (i + 1 >= t.shape[0]) | (t[nxt] - t[np.maximum(i, 0)] > settings.detector.settle_s)
         times = sorted(set(t[i[ok & silent]].tolist()))
         if times:
-            out[divmod(key, 256)] = times
+            out[sender] = times
     return out
 
 
