@@ -103,14 +103,9 @@ class StreamClock:
         if (self.established and not self.candidates and t_max is not None
                 and t_max < u <= t_max + self.period * JUMP_PERIODS):
             # the usual case, in order and nothing lost: what the general path below does then
-            buffer = self.buffer
-            buffer.append((u, seq))
+            self.buffer.append((u, seq))
             self.t_max = u
-            if len(buffer) > REORDER_WINDOW:
-                u0, s0 = buffer.pop(0)
-                self.last_released = u0
-                self.recent.append(u0)
-                out.append((self.epoch, s0, u0))
+            self._release(out)
             return
         c = self.counters
         if self.t_max is None:  # the first sample: a tentative clock
