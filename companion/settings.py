@@ -17,15 +17,20 @@ from companion.nav.longitude import LONGITUDE_METHODS
 from companion.nav.solution import Landmark
 
 
-def spec(default: Any = dataclasses.MISSING, *, lo=None, hi=None, choices=None, doc: str = ""):
-    """A settings field: its default, range [lo, hi] or choices, and what it means."""
-    return dataclasses.field(default=default, metadata={"lo": lo, "hi": hi, "choices": choices, "doc": doc})
+def spec(default: Any = dataclasses.MISSING, *, lo=None, hi=None, choices=None, inf_ok: bool = False,
+         doc: str = ""):
+    """A settings field: its default, range [lo, hi] or choices (inf_ok: +inf too, which only the
+    Python API can give: a config file's numbers are finite), and what it means."""
+    meta = {"lo": lo, "hi": hi, "choices": choices, "inf_ok": inf_ok, "doc": doc}
+    return dataclasses.field(default=default, metadata=meta)
 
 
 def check_field(value: Any, f: dataclasses.Field, key: str) -> None:
     """ValueError naming key when value is outside the field's range or choices."""
     lo, hi, choices = f.metadata.get("lo"), f.metadata.get("hi"), f.metadata.get("choices")
     if value is None:
+        return
+    if f.metadata.get("inf_ok") and value == math.inf:
         return
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise ValueError(f"{key}: {value!r} is outside [{lo}, {hi}]")
@@ -52,8 +57,8 @@ class EstimateSettings:
     lon_method: str = spec("geodesic", choices=LONGITUDE_METHODS, doc="longitude solver")
     min_rest_s: float = spec(30.0, lo=1.0, hi=86400.0, doc="used rest duration before the first fix, s")
     update_interval_s: float = spec(
-        5.0, lo=0.1, hi=math.inf, doc="IMU time between refined fixes while still at rest, s (inf: only "
-                                      "first and final)")
+        5.0, lo=0.1, hi=3600.0, inf_ok=True, doc="IMU time between refined fixes while still at rest, s "
+                                                 "(inf: only the first and the final)")
     min_rate_hz: float = spec(10.0, lo=0.1, hi=10000.0, doc="slower IMU streams never give a valid fix")
     max_gap_periods: float = spec(
         5.0, lo=1.5, hi=1e6, doc="a clock step longer than this many sample periods is a gap while the "

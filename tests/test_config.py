@@ -74,6 +74,7 @@ def test_default_toml_documents_every_key_with_the_real_default():
         ({"service": {"record_tlog": 3}}, "service.record_tlog: expected a string"),
         ({"imu": 3}, "imu: expected a table"),
         ({"detector": {"max_outage_s": 0.5}}, r"detector.max_outage_s: 0.5 is outside \[1.0"),
+        ({"estimate": {"update_interval_s": 5000.0}}, r"estimate.update_interval_s: 5000.0 is outside"),
         ({"zenoh": {"key_prefix": "a//b"}}, "zenoh.key_prefix: 'a//b' must not begin or end"),
         ({"zenoh": {"key_prefix": "garbage/"}}, "zenoh.key_prefix: 'garbage/' must not begin or end"),
         ({"zenoh": {"connect": ["tcp/127.0.0.1:99999"]}}, "zenoh.connect: .* port in 1..65535"),
