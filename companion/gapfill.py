@@ -295,8 +295,7 @@ class GapFiller:
     def _step_ok(self, t_s: float) -> bool:
         """Nothing held, and t_s one period after the newest sample in (nothing lost)."""
         last = self.t_last
-        return (last is not None and not self.pending_t and t_s > last
-                and round((t_s - last) / self.period_s) <= 1)
+        return last is not None and not self.pending_t and t_s > last and not self.missing_before(t_s)
 
     def take_clean(self, t_s: float, x: list[float]) -> bool:
         """The live path's usual case, without numpy: a sample that needs no filling is taken

@@ -21,9 +21,12 @@ class Fed:
 
     epoch: int
     events: list[Event]
-    rebooted: bool = False
-    closed_epoch: int | None = None
+    closed_epoch: int | None = None  # set when the batch began a new boot
     closed_events: list[Event] = dataclasses.field(default_factory=list)
+
+    @property
+    def rebooted(self) -> bool:
+        return self.closed_epoch is not None
 
 
 class StreamPipelines:
@@ -57,7 +60,7 @@ class StreamPipelines:
         fed = Fed(epoch, [])
         if current is None or current[0] != epoch:
             if current is not None:  # the autopilot rebooted: its clock restarted
-                fed.rebooted, fed.closed_epoch = True, current[0]
+                fed.closed_epoch = current[0]
                 fed.closed_events = current[1].finish()
                 self._done[key] = current[1].counters.plus(self._done.get(key))
             current = self._active[key] = (epoch, Pipeline(self.settings))
