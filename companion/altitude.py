@@ -119,6 +119,11 @@ class BaroLog:
         self._usec, self._hpa = [usec[keep]], [hpa[keep]]
 
 
+def uses_barometer(vehicle: VehicleConfig) -> bool:
+    """No configured altitude and the barometer allowed: the fix's altitude is SCALED_PRESSURE's."""
+    return vehicle.alt_m is None and vehicle.baro_altitude
+
+
 def with_altitude(fix: Fix, vehicle: VehicleConfig, baro: BaroAltitude | None) -> Fix:
     """The fix with its altitude, 1-sigma and source: `[vehicle] alt_m` wins, then the barometer
     (when `[vehicle] baro_altitude` allows it), else none."""

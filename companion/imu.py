@@ -315,6 +315,12 @@ class ImuIngest:
             return None
         return stream.clock.t_max * (stream.clock.scale_us * 1e-6)
 
+    def log_span_usec(self, key: StreamKey, t0_s: float, t1_s: float,
+                      epoch: int = 0) -> tuple[int, int] | None:
+        """The tlog (or arrival) time span of IMU times t0_s..t1_s (a rest), or None."""
+        t0, t1 = self.log_time_usec(key, t0_s, epoch), self.log_time_usec(key, t1_s, epoch)
+        return None if t0 is None or t1 is None else (t0, t1)
+
     def log_time_usec(self, key: StreamKey, t_s: float, epoch: int = 0) -> int | None:
         """The tlog time of IMU time t_s of stream key in a clock epoch (nearest once-a-second mark)."""
         marks = self.streams[key].log_map.get(epoch, [])

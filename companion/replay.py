@@ -16,7 +16,7 @@ from typing import Any, TextIO
 import numpy as np
 from geographiclib.geodesic import Geodesic
 
-from companion.altitude import BaroLog, with_altitude
+from companion.altitude import BaroLog, uses_barometer, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
@@ -98,10 +98,9 @@ def _with_altitude(fix: Fix, cfg: Config, ingest: ImuIngest, key: StreamKey, epo
     autopilot whose tlog time falls within the fix's rest (mapped as for the GNSS reference)."""
     baro = None
     log = baros.get((key.sysid, key.compid))
-    if log is not None and cfg.vehicle.alt_m is None and cfg.vehicle.baro_altitude:
-        t0 = ingest.log_time_usec(key, fix.t_start_s, epoch)
-        t1 = ingest.log_time_usec(key, fix.t_end_s, epoch)
-        baro = log.altitude(t0, t1) if t0 is not None and t1 is not None else None
+    if log is not None and uses_barometer(cfg.vehicle):
+        span = ingest.log_span_usec(key, fix.t_start_s, fix.t_end_s, epoch)
+        baro = log.altitude(*span) if span is not None else None
     return with_altitude(fix, cfg.vehicle, baro)
 
 
@@ -271,9 +270,8 @@ def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss) -> dict[st
     elif not fixes:
         summary["reason"] = "the vehicle never stood still long enough for a fix"
     for i, (epoch, fix) in enumerate(epochs_fixes):
-        t0 = ingest.log_time_usec(chosen, fix.t_start_s, epoch)
-        t1 = ingest.log_time_usec(chosen, fix.t_end_s, epoch)
-        ref = gnss.reference(t0, t1) if t0 is not None and t1 is not None else None
+        span = ingest.log_span_usec(chosen, fix.t_start_s, fix.t_end_s, epoch)
+        ref = gnss.reference(*span) if span is not None else None
         if ref is not None:
             summary["gnss_errors"].append({"fix": i, **gnss_error(fix, ref)})
     return summary

@@ -22,7 +22,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.altitude import BaroLog, with_altitude
+from companion.altitude import BaroLog, uses_barometer, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream, offset_param_names
@@ -82,11 +82,6 @@ class ServiceError(ValueError):
     """The service cannot start (bad link or Zenoh settings), in one line."""
 
 
-def uses_barometer(cfg: Config) -> bool:
-    """No configured altitude and the barometer allowed: the fix's altitude is SCALED_PRESSURE's."""
-    return cfg.vehicle.alt_m is None and cfg.vehicle.baro_altitude
-
-
 def _check_altitude(cfg: Config) -> None:
     needs = [m for m in ALTITUDE_MODES if m in cfg.inject.modes]
     if needs and cfg.vehicle.alt_m is None and not cfg.vehicle.baro_altitude:
@@ -135,7 +130,7 @@ class LiveService:
         try:
             _check_altitude(cfg)
             self.settings = pipeline_settings(cfg)
-            baro_rate_hz = BARO_RATE_HZ if uses_barometer(cfg) else 0.0
+            baro_rate_hz = BARO_RATE_HZ if uses_barometer(cfg.vehicle) else 0.0
             self.link = (
                 link
                 if link is not None
@@ -228,7 +223,7 @@ class LiveService:
                 self._next_param_s = now
         if poll.batch is not None and poll.autopilot is not None:
             names = poll.batch.message_names()
-            if "SCALED_PRESSURE" in names and uses_barometer(self.cfg):
+            if "SCALED_PRESSURE" in names and uses_barometer(self.cfg.vehicle):
                 self.baro.take(poll.decode("SCALED_PRESSURE"))  # before the fixes of this poll
             present = names & WANTED
             if present:
@@ -349,14 +344,13 @@ class LiveService:
     def _with_altitude(self, fix: Fix) -> Fix:
         """The fix with its altitude: [vehicle] alt_m, else the median SCALED_PRESSURE over the
         rest (the IMU times mapped to arrival times, as replay maps them to tlog times)."""
-        if not uses_barometer(self.cfg):
+        if not uses_barometer(self.cfg.vehicle):
             return with_altitude(fix, self.cfg.vehicle, None)
         assert self.chosen is not None and self.epoch is not None
-        t0 = self.ingest.log_time_usec(self.chosen, fix.t_start_s, self.epoch)
-        t1 = self.ingest.log_time_usec(self.chosen, fix.t_end_s, self.epoch)
-        baro = self.baro.altitude(t0, t1) if t0 is not None and t1 is not None else None
-        if t0 is not None:
-            self.baro.forget_before(t0)  # later fixes start no earlier
+        span = self.ingest.log_span_usec(self.chosen, fix.t_start_s, fix.t_end_s, self.epoch)
+        baro = self.baro.altitude(*span) if span is not None else None
+        if span is not None:
+            self.baro.forget_before(span[0])  # later fixes start no earlier
         out = with_altitude(fix, self.cfg.vehicle, baro)
         note = ""
         if baro is None:
