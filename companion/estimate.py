@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion.autopilot import removed_cure
 from companion.fix import Fix
 from companion.nav.constants import (
     DEG_PER_H_TO_RAD_S,
@@ -43,6 +44,7 @@ class StreamFacts(NamedTuple):
     gyro_lsb_rad_s: float = 0.0  # 0 for float fields; 1e-3 for SCALED_IMU*/RAW_IMU (truncated)
     accel_lsb_m_s2: float = 0.0  # 0 for float fields; 9.80665e-3 for SCALED_IMU*/RAW_IMU
     calibration_note: str = ""  # ingestion's reason to think the Earth rate was removed
+    autopilot: str = ""  # companion.autopilot kind of the sender ("" unknown): which advice to give
 
 
 def gyro_bias_rad_s(settings: PipelineSettings) -> float:
@@ -134,8 +136,8 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
         ratio = norm / EARTH_RATE_RAD_S
         b_deg_h = bias / DEG_PER_H_TO_RAD_S
         if norm < EARTH_RATE_RAD_S - tol and ratio < CALIBRATED_AWAY_RATIO:
-            reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: the boot gyro "
-                           "calibration probably removed it (set INS_GYR_CAL=0)")
+            reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: "
+                           f"{removed_cure(stream.autopilot)}")
         elif norm < EARTH_RATE_RAD_S - tol:
             reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: a bias or scale "
                            f"error beyond gyro_bias_deg_h {b_deg_h:.3g}")

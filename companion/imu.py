@@ -2,8 +2,9 @@
 
 One stream per (message, system, component, IMU id): streams are never mixed. Each stream's clock
 is put in order by companion.clock (reorder window, repeats, wild stamps, wraps, reboots, all
-counted); ArduPilot's boot gyro
-calibration is read from PARAM_VALUE and, when its offsets are known, undone (MAVLINK.md).
+counted). What the autopilot did to the gyro is read from PARAM_VALUE (companion.autopilot):
+ArduPilot's boot gyro calibration is undone when its offsets are known; PX4's EKF2 bias
+subtraction cannot be, and is said (MAVLINK.md).
 """
 
 from __future__ import annotations
@@ -15,9 +16,12 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion import autopilot
+from companion.autopilot import offset_param_names
 from companion.clock import ClockCounters, StreamClock
 from companion.nav.constants import STANDARD_GRAVITY_M_S2
 from companion.pipeline import ImuBatch
+from companion.wire.heartbeat import is_autopilot
 
 # Best first: float before int16 (1 mrad/s is 14x the Earth rate), then ArduPilot's IMU0 streams.
 IMU_PRIORITY = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU", "SCALED_IMU2", "SCALED_IMU3")
@@ -50,10 +54,13 @@ def _imu_index(message: str, imu_id: int) -> int:
     return {"SCALED_IMU2": 1, "SCALED_IMU3": 2}.get(message, imu_id)
 
 
-def offset_param_names(imu_index: int) -> tuple[str, str, str]:
-    """INS_GYROFFS_X.. for IMU0, INS_GYR2OFFS_X.. for IMU1, INS_GYR3OFFS_X.. for IMU2 (rad/s)."""
-    stem = "INS_GYROFFS_" if imu_index == 0 else f"INS_GYR{imu_index + 1}OFFS_"
-    return (stem + "X", stem + "Y", stem + "Z")
+class GyroCal(NamedTuple):
+    """What the autopilot did to a stream's gyro (ImuIngest.gyro_calibration)."""
+
+    decided: bool  # the parameters that tell have all been seen
+    offsets: np.ndarray | None  # boot offsets to add back (ArduPilot), rad/s
+    note: str  # in words, for the replay summary and, when removed, the fix's reasons
+    removed: bool  # the Earth rate is known to be gone from this stream
 
 
 class _Stream:
@@ -94,13 +101,25 @@ class ImuIngest:
         # belong to the boot they arrived in, since ArduPilot calibrates again at every boot (and
         # one chunk may hold the end of a boot, the reboot and the next boot's offsets).
         self.params: dict[tuple[int, str], list[tuple[float, int]]] = {}
+        self.autopilots: dict[int, str] = {}  # sysid -> companion.autopilot kind, from HEARTBEAT
 
     # -- parameters ---------------------------------------------------------------------------
+    def _take_heartbeats(self, hb: np.ndarray) -> None:
+        """Which autopilot each system is (its first autopilot HEARTBEAT), for the parameter rules."""
+        for sysid, ap, mav_type in zip(*(hb[c].tolist() for c in ("_sysid", "autopilot", "type")),
+                                       strict=True):
+            if sysid not in self.autopilots and is_autopilot(ap, mav_type):
+                self.autopilots[sysid] = autopilot.kind_of(ap)
+
     def _take_params(self, pv: np.ndarray) -> None:
-        cols = (pv[c].tolist() for c in ("_sysid", "param_id", "param_value", "_pos"))
-        for sysid, pid, value, pos in zip(*cols, strict=True):
-            name = pid.split(b"\0", 1)[0].decode("ascii", "replace")
-            if name.startswith("INS_GYR"):
+        names = [pid.split(b"\0", 1)[0].decode("ascii", "replace") for pid in pv["param_id"].tolist()]
+        values = pv["param_value"].astype(np.float64)
+        if autopilot.EKF2_IMU_CTRL in names:  # a PX4 parameter: integers come bytewise
+            values = np.where(np.array(names) == autopilot.EKF2_IMU_CTRL,
+                              autopilot.bytewise_int(pv["param_value"], pv["param_type"]), values)
+        for sysid, name, value, pos in zip(pv["_sysid"].tolist(), names, values.tolist(),
+                                           pv["_pos"].tolist(), strict=True):
+            if name.startswith("INS_GYR") or name == autopilot.EKF2_IMU_CTRL:
                 self.params.setdefault((sysid, name), []).append((float(value), int(pos)))
 
     def _param(
@@ -113,31 +132,41 @@ class ImuIngest:
             return value if pos > since_pos else None
         return None
 
-    def gyro_calibration(
-        self, key: StreamKey, since_pos: int = -1, until_pos: int | None = None
-    ) -> tuple[bool, np.ndarray | None, str]:
-        """(decided, offsets to add back or None, note) from the parameters seen so far; offsets
-        count only if they arrived between byte positions since_pos and until_pos (the boot they
-        belong to; until_pos None: the boot is still running)."""
+    def gyro_calibration(self, key: StreamKey, since_pos: int = -1, until_pos: int | None = None) -> GyroCal:
+        """What the autopilot did to this stream's gyro, from the parameters seen so far (PX4's
+        EKF2_IMU_CTRL, else ArduPilot's INS_GYR_CAL); offsets count only if they arrived between
+        byte positions since_pos and until_pos (the boot they belong to; until_pos None: the boot
+        is still running)."""
+        ekf2 = self._param(key.sysid, autopilot.EKF2_IMU_CTRL, until_pos=until_pos)
+        if ekf2 is not None:
+            removed, note = autopilot.px4_gyro_rule(ekf2, key.message)
+            return GyroCal(True, None, note, removed)
+        if self.autopilots.get(key.sysid) == autopilot.PX4:
+            return GyroCal(False, None, "", False)  # ArduPilot's parameters mean nothing here
         cal = self._param(key.sysid, "INS_GYR_CAL", until_pos=until_pos)
         if cal is None:
-            return False, None, ""
+            return GyroCal(False, None, "", False)
         if cal == 0:
-            return True, None, NO_CALIBRATION
+            return GyroCal(True, None, NO_CALIBRATION, False)
         names = offset_param_names(_imu_index(key.message, key.imu_id))
         vals = [self._param(key.sysid, n, since_pos, until_pos) for n in names]
         if any(v is None for v in vals):
-            return False, None, ""
+            if cal != 1:
+                return GyroCal(False, None, "", False)
+            return GyroCal(False, None, (
+                "INS_GYR_CAL=1 but INS_GYROFFS_* are not in the log: the boot calibration removed the "
+                "Earth rate and cannot be undone (set INS_GYR_CAL=0)"
+            ), True)
         offs = np.array(vals, dtype=float)
         if not self.add_back_offsets:
-            return True, None, (
+            return GyroCal(True, None, (
                 "INS_GYR_CAL=1 and the offsets were not added back: the boot calibration removed "
                 "the Earth rate (set INS_GYR_CAL=0)"
-            )
-        return True, offs, (
+            ), cal == 1)
+        return GyroCal(True, offs, (
             f"INS_GYR_CAL=1: added back boot gyro offsets {names[0][:-2]}* "
             f"({', '.join(f'{v:.3g}' for v in offs)} rad/s); the residual bias is the raw sensor's"
-        )
+        ), False)
 
     # -- samples --------------------------------------------------------------------------------
     def _key(self, message: str, sysid: int, compid: int, imu_id: int) -> StreamKey:
@@ -145,6 +174,9 @@ class ImuIngest:
 
     def feed(self, arrays: dict[str, np.ndarray]) -> list[tuple[StreamKey, int, ImuBatch]]:
         """Take one chunk's decoded arrays (name -> structured array); return new samples."""
+        hb = arrays.get("HEARTBEAT")
+        if hb is not None and hb.size:
+            self._take_heartbeats(hb)
         pv = arrays.get("PARAM_VALUE")
         if pv is not None and pv.size:
             self._take_params(pv)
@@ -169,7 +201,7 @@ class ImuIngest:
         # Streams still waiting for parameters are released once the parameters arrive.
         for stream in self.streams.values():
             if not stream.released and self.gyro_calibration(stream.key, stream.cal_since_pos,
-                                                             stream.cal_until_pos)[0]:
+                                                             stream.cal_until_pos).decided:
                 out.extend(self._release(stream))
         return out
 
@@ -272,19 +304,11 @@ class ImuIngest:
             log_map.append((float(t_s[i]), int(log_usec[i])))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
-        decided, offsets, note = self.gyro_calibration(stream.key, stream.cal_since_pos,
-                                                       stream.cal_until_pos)
-        cal = self._param(stream.key.sysid, "INS_GYR_CAL", until_pos=stream.cal_until_pos)
-        if not decided:
-            note = (
-                "INS_GYR_CAL=1 but INS_GYROFFS_* are not in the log: the boot calibration removed the "
-                "Earth rate and cannot be undone (set INS_GYR_CAL=0)"
-                if cal == 1
-                else ""
-            )
-        stream.offsets_rad_s = offsets
-        stream.note = note
-        stream.earth_rate_removed = cal == 1 and offsets is None
+        """Go on with what the parameters say by now (all of them, or PARAM_WAIT_S of waiting)."""
+        cal = self.gyro_calibration(stream.key, stream.cal_since_pos, stream.cal_until_pos)
+        stream.offsets_rad_s = cal.offsets
+        stream.note = cal.note
+        stream.earth_rate_removed = cal.removed
         stream.released = True
         held, stream.held = stream.held, []
         out = []
@@ -305,6 +329,7 @@ class ImuIngest:
                 t_s=t_s[m], omega_b_rad_s=w[m], f_b_m_s2=f[m], message=stream.key.message,
                 gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
                 calibration_note=stream.note if stream.earth_rate_removed else "",
+                autopilot=self.autopilots.get(stream.key.sysid, autopilot.UNKNOWN),
             )))
         return out
 

@@ -63,6 +63,8 @@ class ImuBatch:
     calibration_note: set by the ingestion when the Earth rate may have been calibrated away
     (ArduPilot boot gyro calibration with unknown offsets), in words; "" otherwise. It becomes
     one of the reasons a fix is not valid.
+    autopilot: the sending autopilot's kind (companion.autopilot: "ardupilot", "px4", "" unknown),
+    for the advice a fix's reason gives when the Earth rate is missing.
     The arrays are copied and made read-only. Any N >= 0 is fine. ``ImuBatch.adopt`` takes
     float64 arrays the caller hands over without a copy (the ingestion's fresh arrays).
     """
@@ -74,6 +76,7 @@ class ImuBatch:
     gyro_lsb_rad_s: float = 0.0
     accel_lsb_m_s2: float = 0.0
     calibration_note: str = ""
+    autopilot: str = ""
     _adopted: bool = field(default=False, repr=False, compare=False, kw_only=True)
 
     @classmethod
@@ -113,6 +116,8 @@ class ImuBatch:
             if note is not None and not isinstance(note, str):
                 raise ValueError(f"ImuBatch calibration_note must be a string, got {note!r}")
             object.__setattr__(self, "calibration_note", note or "")
+        if type(self.autopilot) is not str:
+            raise ValueError(f"ImuBatch autopilot must be a string, got {self.autopilot!r}")
         t.flags.writeable = False
         w.flags.writeable = False
         f.flags.writeable = False
@@ -424,6 +429,7 @@ class Pipeline:
         self._state = "waiting"
         self._stream: tuple[str, float, float] | None = None
         self._note = ""
+        self._autopilot = ""
         self._t_last: float | None = None  # newest sample through the detector
         self._t_in: float | None = None  # newest sample taken in (the gap filler may hold some)
         self._armed_times: list[float] = []  # IMU times of the latest arming reports
@@ -472,6 +478,7 @@ class Pipeline:
                              f"{batch.gyro_lsb_rad_s:g}, {batch.accel_lsb_m_s2:g}) after {st[0]} "
                              f"(LSB {st[1]:g}, {st[2]:g})")
         self._note = batch.calibration_note
+        self._autopilot = batch.autopilot
         t = batch.t_s
         n = t.shape[0]
         self._counters.samples_in += n
@@ -898,7 +905,7 @@ class Pipeline:
     def _emit_fix(self, run: _Run, seg: _Segment, final: bool, events) -> None:
         summary = seg.stats.summary()
         facts = StreamFacts(self._stream[0], run.rate_hz, self._stream[1], self._stream[2],
-                            self._note)
+                            self._note, self._autopilot)
         fix = estimate_fix(summary, self.settings, facts)
         seg.fixes += 1
         self._counters.fixes += 1

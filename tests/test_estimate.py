@@ -238,12 +238,17 @@ def test_earth_rate_removed_by_the_boot_calibration():
     cfg = PipelineSettings(
         gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=(landmark(45.0, 30.0, 37.0),)
     )
-    fix = estimate_fix(s, cfg, HIGHRES)
+    fix = estimate_fix(s, cfg, HIGHRES._replace(autopilot="ardupilot"))
     assert not fix.valid
     assert fix.reason.startswith(
         "gyro reads 0.02x the Earth rate at rest: the boot gyro calibration "
         "probably removed it (set INS_GYR_CAL=0)"
     )
+    # The advice is the sending autopilot's: PX4 has no INS_GYR_CAL (MAVLINK.md, real PX4).
+    fix = estimate_fix(s, cfg, HIGHRES._replace(autopilot="px4"))
+    assert not fix.valid and "EKF2_IMU_CTRL" in fix.reason and "INS_GYR_CAL" not in fix.reason
+    fix = estimate_fix(s, cfg, HIGHRES)  # unknown autopilot: both cures
+    assert not fix.valid and "INS_GYR_CAL=0" in fix.reason and "EKF2_IMU_CTRL" in fix.reason
     note = "INS_GYR_CAL=1 and the offsets are unknown: the Earth rate may have been removed"
     fix = estimate_fix(closed_form(), cfg, HIGHRES._replace(calibration_note=note))
     assert not fix.valid and fix.reason == note

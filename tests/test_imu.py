@@ -194,3 +194,66 @@ def test_acc_gyro_columns_equal_field_by_field(message):
         got = _acc_gyro_columns(view)
         want = np.stack([view[n].astype(np.float64) for n in names], axis=1)
         assert got.shape == (len(view), 6) and np.array_equal(got, want)
+
+
+def px4_int_param(name, value, sysid=1, pos=0):
+    """A PARAM_VALUE as PX4 sends an int32: its bytes in the float field (MAVLINK.md)."""
+    import struct
+
+    a = params(sysid, pos, **{name: struct.unpack("<f", struct.pack("<i", value))[0]})
+    a["param_type"] = 6  # MAV_PARAM_TYPE_INT32
+    return a
+
+
+def heartbeat(autopilot, sysid=1):
+    a = np.zeros(1, dtype=decoded_dtype("HEARTBEAT"))
+    a["_sysid"], a["autopilot"], a["type"] = sysid, autopilot, 2  # a quadrotor
+    return a
+
+
+@pytest.mark.parametrize("ctrl, removed", [(7, True), (6, False), (1, True), (0, False)])
+def test_px4_ekf2_bias_subtraction_is_read_from_ekf2_imu_ctrl(ctrl, removed):
+    ing = ImuIngest()
+    out = ing.feed({"HEARTBEAT": heartbeat(12), "PARAM_VALUE": px4_int_param("EKF2_IMU_CTRL", ctrl),
+                    "HIGHRES_IMU": rows("HIGHRES_IMU", 8, dt=20_000)}) + ing.finish()
+    assert ing.params[(1, "EKF2_IMU_CTRL")][-1][0] == ctrl  # bytewise, not 9.8e-45
+    batch = collect(out)["HIGHRES_IMU from system 1/1"]
+    assert batch.autopilot == "px4" and sum(len(b) for _, _, b in out) == 8
+    stream = next(iter(ing.streams.values()))
+    assert f"EKF2_IMU_CTRL={ctrl}" in stream.note and "INS_GYR_CAL" not in stream.note
+    if removed:
+        assert "clear bit 0 of EKF2_IMU_CTRL" in batch.calibration_note
+    else:
+        assert batch.calibration_note == ""
+
+
+def test_px4_does_not_wait_for_ardupilot_parameters():
+    """PX4 never answers INS_GYR_CAL: its stream waits for EKF2_IMU_CTRL only, and an ArduPilot
+    parameter name from a PX4 means nothing."""
+    ing = ImuIngest()
+    first = ing.feed({"HEARTBEAT": heartbeat(12), "PARAM_VALUE": params(INS_GYR_CAL=0.0),
+                      "HIGHRES_IMU": rows("HIGHRES_IMU", 8, dt=20_000)})
+    assert first == []  # held: EKF2_IMU_CTRL decides
+    out = ing.feed({"PARAM_VALUE": px4_int_param("EKF2_IMU_CTRL", 7, pos=5_000)}) + ing.finish()
+    batch = collect(out)["HIGHRES_IMU from system 1/1"]
+    assert "EKF2_IMU_CTRL=7" in batch.calibration_note
+
+
+def test_ardupilot_integer_parameters_are_cast_not_bytewise():
+    ing = ImuIngest()
+    a = params(INS_GYR_CAL=1.0)
+    a["param_type"] = 2  # MAV_PARAM_TYPE_INT8, the value cast to float (ArduPilot)
+    ing.feed({"HEARTBEAT": heartbeat(3), "PARAM_VALUE": a})
+    assert ing.params[(1, "INS_GYR_CAL")][-1][0] == 1.0
+
+
+def test_which_parameters_are_asked_of_each_autopilot():
+    from companion.autopilot import ARDUPILOT_GYRO_PARAMS, params_to_ask
+
+    assert params_to_ask("px4", {}) == ["EKF2_IMU_CTRL"]  # PX4 does not answer INS_GYR_CAL
+    assert params_to_ask("px4", {"EKF2_IMU_CTRL": 7.0}) == []
+    assert params_to_ask("px4", {"INS_GYR_CAL": 0.0}) == ["EKF2_IMU_CTRL"]
+    assert params_to_ask("ardupilot", {}) == list(ARDUPILOT_GYRO_PARAMS)
+    assert params_to_ask("ardupilot", {"INS_GYR_CAL": 0.0}) == []  # no offsets needed
+    assert params_to_ask("ardupilot", {"INS_GYR_CAL": 1.0}) == list(ARDUPILOT_GYRO_PARAMS[1:])
+    assert params_to_ask("", {}) == ["EKF2_IMU_CTRL", *ARDUPILOT_GYRO_PARAMS]

@@ -290,6 +290,109 @@ def test_origin_unsupported_falls_back_and_is_confirmed():
     assert [e.outcome for e in ev] == ["confirmed"] and inj.origin_state == "confirmed"
 
 
+def replies(inj: Injector, t0: float, t1: float, answer, fix=None, hz: float = 20.0):
+    """Run the injector at rest from t0 to t1; `answer(msg)` gives the autopilot's replies to
+    each message sent (fed back 10 ms later). Returns (messages sent, events)."""
+    fix = fix or make_fix()
+    sent, events = [], []
+    for t in steps(t0, t1, hz):
+        out = inj.update(fix, True, t, TARGET)
+        events += out.events
+        for m in out.messages:
+            sent.append(roundtrip(m))
+            for reply in answer(sent[-1]):
+                events += inj.on_message(reply, t + 0.01)
+    return sent, events
+
+
+def px4(msg):
+    """What a real PX4 answered (MAVLINK.md, "Observed on a real PX4")."""
+    if msg.get_type() == "COMMAND_INT" and msg.frame != mavlink2.MAV_FRAME_GLOBAL_INT:
+        return [ack(msg.command, 9)]  # COMMAND_UNSUPPORTED_MAV_FRAME
+    if msg.get_type() in ("COMMAND_INT", "COMMAND_LONG") and msg.command == 611:
+        return [ack(611, mavlink2.MAV_RESULT_UNSUPPORTED)]
+    if msg.get_type() == "SET_GPS_GLOBAL_ORIGIN":
+        return [mavlink2.MAVLink_gps_global_origin_message(msg.latitude, msg.longitude, msg.altitude, 0)]
+    if msg.get_type() == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_DO_SET_HOME:
+        lat, lon, alt = round(msg.param5 * 1e7), round(msg.param6 * 1e7), round(msg.param7 * 1e3)
+        home = mavlink2.MAVLink_home_position_message(lat, lon, alt, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+        return [ack(msg.command, mavlink2.MAV_RESULT_ACCEPTED), home]
+    return []
+
+
+@pytest.mark.parametrize("kind", ["px4", ""])
+def test_px4_origin_by_message_then_home_whatever_frame_is_tried_first(kind):
+    """PX4: 611 unsupported (after the frame rule, when the autopilot's kind is not known),
+    then SET_GPS_GLOBAL_ORIGIN confirmed by GPS_GLOBAL_ORIGIN, then home: within 2 s of IMU."""
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "home"})))
+    inj.autopilot_kind = kind
+    sent, events = replies(inj, 50.0, 54.0, px4)
+    frames = [m.frame for m in sent if m.get_type() == "COMMAND_INT"]
+    if kind == "px4":
+        assert frames == [mavlink2.MAV_FRAME_GLOBAL_INT]
+    else:
+        assert frames == [mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT]
+        assert any("COMMAND_UNSUPPORTED_MAV_FRAME in MAV_FRAME_GLOBAL: sending it in "
+                   "MAV_FRAME_GLOBAL_INT" in e.reason for e in events)
+    assert inj.origin_state == "confirmed" and inj.home_state == "confirmed"
+    done = {e.action: e.time_s for e in events if e.outcome == "confirmed"}
+    assert done["home"] - 50.0 <= 2.0
+    assert inj.frame() == mavlink2.MAV_FRAME_GLOBAL_INT  # learned from the UNSUPPORTED
+    assert not any("ENUM_END" in e.reason for e in events)
+    # Per link, not per boot: after a reboot the origin goes by message at once.
+    inj.update(None, True, 1.0, TARGET)
+    (again,) = inj.update(make_fix(t_start_s=0.5, t_end_s=0.9), True, 1.05, TARGET).messages
+    assert again.get_type() == "SET_GPS_GLOBAL_ORIGIN"
+
+
+def test_no_frame_taken_origin_by_message_external_refused():
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "external_position"})))
+
+    def nothing_in_any_frame(msg):
+        return [ack(msg.command, 9)] if msg.get_type() == "COMMAND_INT" else []
+
+    sent, _ = replies(inj, 50.0, 52.0, nothing_in_any_frame)
+    kinds = [(m.get_type(), getattr(m, "frame", None)) for m in sent]
+    assert kinds.count(("COMMAND_INT", mavlink2.MAV_FRAME_GLOBAL)) == 2  # 611 and 43003
+    assert kinds.count(("COMMAND_INT", mavlink2.MAV_FRAME_GLOBAL_INT)) == 2
+    assert ("SET_GPS_GLOBAL_ORIGIN", None) in kinds
+    assert inj.frame() is None and inj.ext_state == "refused"
+    assert inj.outcomes["external_position"].reason.endswith("COMMAND_UNSUPPORTED_MAV_FRAME")
+
+
+def test_home_command_int_only_and_cancelled_are_understood():
+    inj = Injector(InjectSettings(modes=frozenset({"home"})))
+    (m,) = inj.update(make_fix(), True, 50.0, TARGET).messages
+    assert m.get_type() == "COMMAND_LONG"
+    ev = inj.on_message(ack(m.command, mavlink2.MAV_RESULT_COMMAND_INT_ONLY), 50.01)
+    assert "COMMAND_INT_ONLY: sending it as COMMAND_INT" in ev[0].reason
+    (m,) = inj.update(make_fix(), True, 50.05, TARGET).messages
+    d = roundtrip(m)
+    assert d.get_type() == "COMMAND_INT" and d.command == mavlink2.MAV_CMD_DO_SET_HOME
+    assert d.x == round(make_fix().lat_deg * 1e7) and d.z == pytest.approx(181.5)
+    ev = inj.on_message(ack(d.command, 6), 50.06)
+    assert [e.outcome for e in ev] == ["retry"] and "CANCELLED" in ev[0].reason
+
+
+def test_hold_keeps_a_lost_command_and_its_fix_motion_after_it_does_not():
+    """A command lost as an outage began (issue: the valid fix of 490 s of rest was never sent):
+    while the pipeline checks the outage nothing goes out, then the retry goes on."""
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "gps_input"})))
+    fix = make_fix()
+    first = inj.update(fix, True, 50.0, TARGET).messages
+    assert {m.get_type() for m in first} == {"COMMAND_INT", "GPS_INPUT"}
+    held = inj.hold(52.0, "checking an outage")  # 611 lost, the stream stopped for 2 s
+    assert not held.messages and "stopped" in [e.outcome for e in held.events]
+    assert inj.origin_state == "command"
+    again = inj.update(fix, True, 53.0, TARGET).messages  # the rest went on across the outage
+    assert {m.get_type() for m in again} == {"COMMAND_INT", "GPS_INPUT"}
+    assert inj.counters["retries"] == 1
+    inj.hold(60.0, "checking an outage")
+    inj.update(fix, False, 61.0, TARGET)  # the check failed: the vehicle may have moved
+    assert not inj.update(fix, True, 62.0, TARGET).messages
+    assert inj.outcomes["origin"].reason == "fix predates the last motion"
+
+
 def test_origin_waits_for_a_better_fix_when_asked():
     inj = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=30.0))
     first = make_fix(sigma_north_m=3000.0)

@@ -33,12 +33,13 @@ from helpers_net import (
     zenoh_subscriber,
 )
 
+from companion.autopilot import ARDUPILOT_GYRO_PARAMS
 from companion.config import Config, parse_config
 from companion.fix import Fix
 from companion.pipeline import FixUpdate, MotionStarted, SegmentEnded
 from companion.replay import replay_log
 from companion.service.inject import InjectEvent
-from companion.service.run import GYRO_PARAMS, PARAM_TRIES, run_service
+from companion.service.run import PARAM_TRIES, run_service
 from companion.service.statefile import StateFile
 from companion.wire.reader import read_tlog
 from sitl_replay import cli as sim_cli
@@ -436,8 +437,8 @@ def test_restart_republishes_the_saved_fix_as_restored_and_never_injects_it(live
     for kind, command in injected:
         assert not records_of(record, kind, command), f"a restored fix was injected ({kind})"
     asked = [r["fields"]["param_id"] for r in records_of(record, "PARAM_REQUEST_READ")]
-    assert set(asked) == set(GYRO_PARAMS)
-    assert len(asked) <= PARAM_TRIES * len(GYRO_PARAMS)
+    assert set(asked) == set(ARDUPILOT_GYRO_PARAMS)  # the emulator's HEARTBEAT says ArduPilot
+    assert len(asked) <= PARAM_TRIES * len(ARDUPILOT_GYRO_PARAMS)
 
 
 

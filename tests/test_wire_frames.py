@@ -345,8 +345,23 @@ def test_heartbeat_numbers_are_pymavlinks():
     from companion.wire import heartbeat
 
     assert heartbeat.MAV_AUTOPILOT_INVALID == mav.MAV_AUTOPILOT_INVALID
+    assert heartbeat.MAV_AUTOPILOT_ARDUPILOTMEGA == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert heartbeat.MAV_AUTOPILOT_PX4 == mav.MAV_AUTOPILOT_PX4
     assert heartbeat.MAV_MODE_FLAG_SAFETY_ARMED == mav.MAV_MODE_FLAG_SAFETY_ARMED
     assert {
         mav.MAV_TYPE_GCS, mav.MAV_TYPE_GIMBAL, mav.MAV_TYPE_ADSB, mav.MAV_TYPE_ONBOARD_CONTROLLER,
         mav.MAV_TYPE_CAMERA, mav.MAV_TYPE_ANTENNA_TRACKER,
     } == heartbeat.NON_VEHICLE_TYPES  # fmt: skip
+
+
+def test_mav_result_names_are_common_xmls():
+    from pymavlink.dialects.v20 import common as mav
+
+    from companion.wire.results import MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME, result_name
+
+    for number, entry in mav.enums["MAV_RESULT"].items():
+        if not entry.name.endswith("ENUM_END"):
+            assert result_name(number) == entry.name.removeprefix("MAV_RESULT_")
+    assert result_name(6) == "CANCELLED"
+    assert result_name(MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME) == "COMMAND_UNSUPPORTED_MAV_FRAME"
+    assert "ENUM_END" not in result_name(9) and result_name(99) == "MAV_RESULT 99 (unknown)"

@@ -15,7 +15,10 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.autopilot import PX4
 from companion.fix import Fix
+from companion.wire import results as R
+from companion.wire.results import result_name
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +39,20 @@ DOP_MAX = 99.99  # the conventional "no geometry" value; ArduPilot keeps hdop * 
 TRANSMISSION_TIME_WRAP_S = 36_000.0
 # A clock that runs back by more than this means the autopilot rebooted (time since boot).
 REBOOT_BACKSTEP_S = 1.0
+# COMMAND_INT frames for a location in degE7 (x, y) and metres AMSL (z), in the order tried: a
+# real ArduCopter took MAV_FRAME_GLOBAL; a real PX4 takes only MAV_FRAME_GLOBAL_INT and answers 9
+# (COMMAND_UNSUPPORTED_MAV_FRAME) to the other (MAVLINK.md, "Observed on a real PX4").
+FRAMES_TRIED = {"": (mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT),
+                PX4: (mavlink2.MAV_FRAME_GLOBAL_INT, mavlink2.MAV_FRAME_GLOBAL)}
+FRAME_NAMES = {
+    mavlink2.MAV_FRAME_GLOBAL: "MAV_FRAME_GLOBAL",
+    mavlink2.MAV_FRAME_GLOBAL_INT: "MAV_FRAME_GLOBAL_INT",
+}
+COMMAND_NAMES = {
+    MAV_CMD_DO_SET_GLOBAL_ORIGIN: "MAV_CMD_DO_SET_GLOBAL_ORIGIN",
+    MAV_CMD_DO_SET_HOME: "MAV_CMD_DO_SET_HOME",
+    MAV_CMD_EXTERNAL_POSITION_ESTIMATE: "MAV_CMD_EXTERNAL_POSITION_ESTIMATE",
+}
 # Agreement of a reported origin/home with what we sent: float32 COMMAND_LONG degrees carry
 # about 1e-5 deg at 180 deg (24-bit mantissa), i.e. 100 degE7.
 MATCH_TOLERANCE_E7 = 200
@@ -230,6 +247,8 @@ class _Retry:
         self.next_s = t_s + self.delays_s[min(max(self.tries - 1, 0), len(self.delays_s) - 1)]
 
 
+_ACTION = {MAV_CMD_DO_SET_GLOBAL_ORIGIN: "origin", MAV_CMD_DO_SET_HOME: "home",
+           MAV_CMD_EXTERNAL_POSITION_ESTIMATE: "external_position"}
 _FINAL = frozenset({"confirmed", "accepted", "exists", "refused", "no_answer"})
 
 
@@ -243,7 +262,13 @@ class Injector:
     clock runs back (the autopilot rebooted), everything starts again: origin is per boot.
 
     Never injected: while moving, an invalid or restored fix, a fix from before the last motion,
-    one whose horizontal 1-sigma exceeds max_sigma_m, or with no autopilot locked.
+    one whose horizontal 1-sigma exceeds max_sigma_m, or with no autopilot locked. While the
+    pipeline checks whether the vehicle moved during an outage (hold()), nothing is sent either,
+    but nothing is forgotten: a command lost just before resumes its retries if the rest goes on.
+
+    Per link, not per boot (the firmware does not change at a reboot): the COMMAND_INT frame the
+    autopilot takes (FRAMES_TRIED, learned from its answers) and whether it lacks
+    MAV_CMD_DO_SET_GLOBAL_ORIGIN (then the SET_GPS_GLOBAL_ORIGIN message is used at once).
     """
 
     def __init__(self, settings: InjectSettings) -> None:
@@ -255,6 +280,12 @@ class Injector:
             "acks": 0,
         }
         self._last_t: float | None = None
+        self.autopilot_kind = ""  # companion.autopilot kind of the locked autopilot ("" unknown)
+        self._frame: int | None = None  # the COMMAND_INT frame the autopilot was seen to take
+        self._frames_refused: set[int] = set()  # answered COMMAND_UNSUPPORTED_MAV_FRAME
+        self._sent_frame: dict[int, int] = {}  # command -> frame of its last COMMAND_INT
+        self._origin_via_message = False  # 611 unsupported or unanswered: SET_GPS_GLOBAL_ORIGIN
+        self._home_as_int = False  # MAV_CMD_DO_SET_HOME answered COMMAND_INT_ONLY
         self._reset_boot()
 
     def _reset_boot(self) -> None:
@@ -266,7 +297,6 @@ class Injector:
         self._ext_retry = _Retry(self.s.retry_delays_s)
         self._request_retry: _Retry | None = None  # REQUEST_MESSAGE for a confirmation
         self._origins_sent: list[tuple[int, int]] = []
-        self._origin_via_message = False  # 611 unsupported or unanswered: SET_GPS_GLOBAL_ORIGIN
         self._told_existing = False  # the existing origin's position was reported
         self._home_sent: list[tuple[int, int]] = []
         self._ext_fix_key: tuple[float, float] | None = None
@@ -333,6 +363,44 @@ class Injector:
             for a, b in sent
         )
 
+    def frame(self) -> int | None:
+        """The COMMAND_INT frame to use now: the one the autopilot took, else the first of
+        FRAMES_TRIED for its kind not refused yet; None when it refused them all."""
+        if self._frame is not None:
+            return self._frame
+        tried = FRAMES_TRIED.get(self.autopilot_kind, FRAMES_TRIED[""])
+        return next((f for f in tried if f not in self._frames_refused), None)
+
+    def _location_int(self, target: tuple[int, int], command: int, *params: float) -> Any:
+        """A COMMAND_INT with a location (params 1-4, x degE7, y degE7, z) in frame()."""
+        frame = self.frame()
+        assert frame is not None  # callers check
+        self._sent_frame[command] = frame
+        return mavlink2.MAVLink_command_int_message(target[0], target[1], frame, command, 0, 0, *params)
+
+    def _frame_answer(self, cmd: int, result: int, out: InjectOutput, t: float) -> bool:
+        """Learn the frame from an answer to a COMMAND_INT; True when the answer was only that
+        the frame is wrong (COMMAND_UNSUPPORTED_MAV_FRAME) and the command goes again in the next."""
+        sent = self._sent_frame.pop(cmd, None)
+        if sent is None:
+            return False  # not sent as COMMAND_INT (or answered already)
+        if result != R.MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME:
+            self._frame = sent  # any other answer means the frame was understood
+            return False
+        self._frames_refused.add(sent)
+        if self._frame == sent:
+            self._frame = None
+        nxt = self.frame()
+        if nxt is None:
+            return False  # no frame left: the caller treats it as refused
+        retry = {MAV_CMD_DO_SET_GLOBAL_ORIGIN: self._origin_retry, MAV_CMD_DO_SET_HOME: self._home_retry,
+                 MAV_CMD_EXTERNAL_POSITION_ESTIMATE: self._ext_retry}[cmd]
+        retry.next_s = None  # at the next update, in the next frame
+        self._event(out, t, _ACTION[cmd], "retry",
+                    f"{COMMAND_NAMES[cmd]} {result_name(result)} in {FRAME_NAMES[sent]}: "
+                    f"sending it in {FRAME_NAMES[nxt]}", retry.tries)
+        return True
+
     def _request(self, target: tuple[int, int], msg_id: int) -> Any:
         return mavlink2.MAVLink_command_long_message(
             target[0], target[1], MAV_CMD_REQUEST_MESSAGE, 0, float(msg_id), 0, 0, 0, 0, 0, 0
@@ -376,6 +444,20 @@ class Injector:
             self._step_gps_input(out, fix, t, target)
         if "external_position" in modes:
             self._step_external(out, fix, t, target)
+        return out
+
+    def hold(self, imu_time_s: float, why: str) -> InjectOutput:
+        """Send nothing for now, forget nothing: whether the vehicle is still at rest is being
+        checked (an outage of the IMU stream). GPS_INPUT stops; pending retries wait, and go on
+        at the next update() at rest, or are cancelled by one that says the vehicle moved."""
+        out = InjectOutput()
+        t = float(imu_time_s)
+        self._gps_next_s = None
+        if self._gps_streaming:
+            self._gps_streaming = False
+            self._event(out, t, "gps_input", "stopped", why)
+        for action in self.s.modes:
+            self._skip(out, t, action, why)
         return out
 
     def _on_motion(self, out: InjectOutput, t: float) -> None:
@@ -430,7 +512,8 @@ class Injector:
         if not retry.due(t):
             return
         if st == "idle":
-            self.origin_state = st = "message" if self._origin_via_message else "command"
+            via_message = self._origin_via_message or self.frame() is None
+            self.origin_state = st = "message" if via_message else "command"
         if retry.exhausted():
             if st == "command":
                 self._fallback_to_message(
@@ -451,12 +534,10 @@ class Injector:
         lat, lon, alt_m = _e7(fix.lat_deg), _e7(wrap_lon_deg(fix.lon_deg)), float(fix.alt_m)
         self._origins_sent.append((lat, lon))
         if self.origin_state == "command":
-            # COMMAND_INT, MAV_FRAME_GLOBAL: x/y degE7, z metres (MAVLINK.md, observed on ArduCopter).
-            msg = mavlink2.MAVLink_command_int_message(
-                target[0], target[1], mavlink2.MAV_FRAME_GLOBAL, MAV_CMD_DO_SET_GLOBAL_ORIGIN, 0, 0,
-                0, 0, 0, 0, lat, lon, alt_m,
-            )  # fmt: skip
-            what = f"MAV_CMD_DO_SET_GLOBAL_ORIGIN {fix.lat_deg:.6f} {fix.lon_deg:.6f} {alt_m:.1f} m"
+            # COMMAND_INT: x/y degE7, z metres AMSL, in the frame the autopilot takes (FRAMES_TRIED).
+            msg = self._location_int(target, MAV_CMD_DO_SET_GLOBAL_ORIGIN, 0, 0, 0, 0, lat, lon, alt_m)
+            what = (f"MAV_CMD_DO_SET_GLOBAL_ORIGIN {fix.lat_deg:.6f} {fix.lon_deg:.6f} {alt_m:.1f} m "
+                    f"({FRAME_NAMES[msg.frame]})")
         else:
             # SET_GPS_GLOBAL_ORIGIN (48): degE7 and altitude in mm; never acknowledged.
             msg = mavlink2.MAVLink_set_gps_global_origin_message(
@@ -530,10 +611,15 @@ class Injector:
         self.home_state = "command"
         lat_deg, lon_deg, alt_m = fix.lat_deg, wrap_lon_deg(fix.lon_deg), float(fix.alt_m)
         self._home_sent.append((_e7(lat_deg), _e7(lon_deg)))
-        # COMMAND_LONG: param1 0 = use this location, param4 yaw NaN = keep, param5/6/7 lat/lon/alt.
-        msg = mavlink2.MAVLink_command_long_message(
-            target[0], target[1], MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, math.nan, lat_deg, lon_deg, alt_m
-        )
+        if self._home_as_int and self.frame() is not None:
+            msg = self._location_int(target, MAV_CMD_DO_SET_HOME, 0, 0, 0, math.nan,
+                                     _e7(lat_deg), _e7(lon_deg), alt_m)
+        else:
+            # COMMAND_LONG (taken by ArduPilot and PX4): param1 0 = use this location, param4
+            # yaw NaN = keep, param5/6/7 lat/lon/alt.
+            msg = mavlink2.MAVLink_command_long_message(
+                target[0], target[1], MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, math.nan, lat_deg, lon_deg, alt_m
+            )
         self._send_cmd(
             out, t, "home", msg, retry, f"MAV_CMD_DO_SET_HOME {lat_deg:.6f} {lon_deg:.6f} {alt_m:.1f} m"
         )
@@ -667,6 +753,11 @@ class Injector:
                 out, t, "external_position", self.ext_state, f"after {retry.tries} tries", retry.tries
             )
             return
+        if self.frame() is None:
+            self.ext_state = "refused"
+            self._event(out, t, "external_position", "refused", "the autopilot takes COMMAND_INT in no "
+                        "location frame (COMMAND_UNSUPPORTED_MAV_FRAME in each)", retry.tries)
+            return
         if self.ext_state != "command":
             self._ext_started_s = t
         self.ext_state = "command"
@@ -674,8 +765,8 @@ class Injector:
         sigma = f32_at_least(fix.sigma_horizontal_m)
         # param1 transmission time (our clock, wrapped), param2 processing time = age of the data,
         # param3 1-sigma m, x/y degE7, z NaN (common.xml MAV_CMD_EXTERNAL_POSITION_ESTIMATE).
-        msg = mavlink2.MAVLink_command_int_message(
-            target[0], target[1], mavlink2.MAV_FRAME_GLOBAL, MAV_CMD_EXTERNAL_POSITION_ESTIMATE, 0, 0,
+        msg = self._location_int(
+            target, MAV_CMD_EXTERNAL_POSITION_ESTIMATE,
             t % TRANSMISSION_TIME_WRAP_S, max(0.0, t - fix.t_end_s), sigma, math.nan,
             _e7(fix.lat_deg), _e7(wrap_lon_deg(fix.lon_deg)), math.nan,
         )  # fmt: skip
@@ -706,8 +797,10 @@ class Injector:
 
     def _on_ack(self, msg: Any, out: InjectOutput, t: float) -> None:
         cmd, result = int(msg.command), int(msg.result)
-        name = _result_name(result)
-        R = mavlink2
+        name = result_name(result)
+        if cmd in _ACTION and self._frame_answer(cmd, result, out, t):
+            self.counters["acks"] += 1
+            return
         if cmd == MAV_CMD_DO_SET_GLOBAL_ORIGIN:
             self.counters["acks"] += 1
             if self.origin_state in ("confirmed", "exists") or "origin" not in self.s.modes:
@@ -735,11 +828,14 @@ class Injector:
                     "MAV_CMD_DO_SET_GLOBAL_ORIGIN FAILED: origin already set",
                 )
             elif (
-                result in (R.MAV_RESULT_UNSUPPORTED, R.MAV_RESULT_COMMAND_LONG_ONLY)
+                result in (R.MAV_RESULT_UNSUPPORTED, R.MAV_RESULT_COMMAND_LONG_ONLY,
+                           R.MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME)
                 and self.origin_state != "message"
             ):
+                # PX4 does not implement 611 (UNSUPPORTED in MAV_FRAME_GLOBAL_INT: MAVLINK.md).
                 self._fallback_to_message(out, t, f"MAV_CMD_DO_SET_GLOBAL_ORIGIN {name}")
-            elif result in (R.MAV_RESULT_TEMPORARILY_REJECTED, R.MAV_RESULT_IN_PROGRESS):
+            elif result in (R.MAV_RESULT_TEMPORARILY_REJECTED, R.MAV_RESULT_IN_PROGRESS,
+                            R.MAV_RESULT_CANCELLED):
                 self._origin_retry.backoff(t)
             elif self.origin_state != "message":
                 self.origin_state = "refused"
@@ -764,7 +860,15 @@ class Injector:
                     )
                     # HOME_POSITION is asked for at once (MAV_CMD_REQUEST_MESSAGE 242).
                     self._request_retry = _Retry(self.s.retry_delays_s)
-            elif result in (R.MAV_RESULT_FAILED, R.MAV_RESULT_TEMPORARILY_REJECTED, R.MAV_RESULT_IN_PROGRESS):
+            elif (result == R.MAV_RESULT_COMMAND_INT_ONLY and not self._home_as_int
+                  and self.frame() is not None):
+                self._home_as_int = True
+                self.home_state = "idle"
+                self._home_retry.next_s = None
+                self._event(out, t, "home", "retry", f"MAV_CMD_DO_SET_HOME {name}: sending it as "
+                            "COMMAND_INT", self._home_retry.tries)
+            elif result in (R.MAV_RESULT_FAILED, R.MAV_RESULT_TEMPORARILY_REJECTED,
+                            R.MAV_RESULT_IN_PROGRESS, R.MAV_RESULT_CANCELLED):
                 if self._home_retry.exhausted():
                     self.home_state = "refused"
                     self._event(
@@ -799,7 +903,8 @@ class Injector:
                     "MAV_CMD_EXTERNAL_POSITION_ESTIMATE ACCEPTED",
                     r.tries,
                 )
-            elif result in (R.MAV_RESULT_FAILED, R.MAV_RESULT_TEMPORARILY_REJECTED) and not r.exhausted():
+            elif (result in (R.MAV_RESULT_FAILED, R.MAV_RESULT_TEMPORARILY_REJECTED, R.MAV_RESULT_CANCELLED)
+                  and not r.exhausted()):
                 # ArduPilot: FAILED unless dead-reckoning; it may start to, so back off and retry.
                 r.backoff(t)
                 self._event(out, t, "external_position", "retry", f"{name}: will retry", r.tries)
@@ -833,8 +938,3 @@ def _flat_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg
     dn = math.radians(lat2_deg - lat1_deg)
     de = math.radians((lon2_deg - lon1_deg + 180.0) % 360.0 - 180.0) * math.cos(lat_m)
     return 6_371_000.0 * math.hypot(dn, de)
-
-
-def _result_name(result: int) -> str:
-    entry = mavlink2.enums["MAV_RESULT"].get(result)
-    return entry.name.removeprefix("MAV_RESULT_") if entry is not None else f"MAV_RESULT {result}"

@@ -27,6 +27,7 @@ from companion.service.record import TlogRecorder
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 from companion.wire.heartbeat import is_autopilot
 from companion.wire.reader import Batch, StreamParser, decoded_dtype
+from companion.wire.results import result_name
 
 log = logging.getLogger(__name__)
 
@@ -90,12 +91,6 @@ def check_url(url: str) -> None:
         raise LinkError(f"mavlink.url: {path!r}: {exc.strerror}") from None
     if not stat.S_ISCHR(mode):
         raise LinkError(f"mavlink.url: {path!r} is not a serial device (not a character device)")
-
-
-def result_name(result: int) -> str:
-    """MAV_RESULT number -> its name (MAV_RESULT_FAILED -> 'FAILED')."""
-    entry = mavlink2.enums["MAV_RESULT"].get(result)
-    return entry.name.removeprefix("MAV_RESULT_") if entry is not None else f"MAV_RESULT {result}"
 
 
 def message_name(msg_id: int) -> str:

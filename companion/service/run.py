@@ -22,10 +22,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion import autopilot
 from companion.altitude import BaroLog, uses_barometer, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
-from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream, offset_param_names
+from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
 from companion.pipeline import (
     FixUpdate,
     ImuBatch,
@@ -57,17 +58,13 @@ FIX_REPUBLISH_S = 5.0
 # PARAM_REQUEST_READ for the boot gyro calibration: tries per connection and their spacing.
 PARAM_TRIES = 3
 PARAM_RETRY_S = 2.0
-# ArduPilot's INS_GYR_CAL and the offsets of IMU0..2 (MAVLINK.md, IMU messages).
-GYRO_PARAMS = (
-    "INS_GYR_CAL",
-    *offset_param_names(0),
-    *offset_param_names(1),
-    *offset_param_names(2),
-)
 BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
 HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
 REST_STATES = frozenset({"collecting", "fixed"})
-WANTED = IMU_NAMES | {"PARAM_VALUE"}
+# After an outage of the IMU stream at rest the pipeline checks whether the vehicle moved.
+HELD_STATE = "checking"
+HOLD_REASON = "IMU stream outage: checking that the vehicle did not move"
+WANTED = IMU_NAMES | {"PARAM_VALUE", "HEARTBEAT"}  # HEARTBEAT: which autopilot (its parameters)
 # Autopilot messages the injector understands (it ignores the others, STATUSTEXT included).
 INJECTOR_MESSAGES = frozenset({"COMMAND_ACK", "GPS_GLOBAL_ORIGIN", "HOME_POSITION", "STATUSTEXT"})
 # Without [vehicle] alt_m the barometer gives the altitude: SCALED_PRESSURE asked at this rate
@@ -318,7 +315,9 @@ class LiveService:
             log.info("motion at IMU time %.3f s", ev.t_s)
         elif isinstance(ev, StateChanged):
             log.info("pipeline state %s at IMU time %.3f s", ev.state, ev.t_s)
-            if ev.state not in REST_STATES and math.isfinite(ev.t_s):
+            if ev.state == HELD_STATE and math.isfinite(ev.t_s):
+                self._send(self.injector.hold(ev.t_s, HOLD_REASON))
+            elif ev.state not in REST_STATES and math.isfinite(ev.t_s):
                 # A gap or a clock reset ends the rest too: the vehicle may have moved unseen.
                 self._send(self.injector.update(self.inject_fix, False, ev.t_s, target))
         elif isinstance(ev, FixUpdate):
@@ -388,10 +387,13 @@ class LiveService:
             return
         # An IMU cannot tell steady straight motion from rest; an armed autopilot is a second,
         # independent sign that the vehicle may move, so nothing is injected while armed.
-        at_rest = self.pipeline.state in REST_STATES and not self.armed
-        self._send(
-            self.injector.update(self.inject_fix, at_rest, self.imu_time_s, self.link.autopilot)
-        )
+        state = self.pipeline.state
+        if state == HELD_STATE and not self.armed:
+            return  # nothing goes out, nothing is forgotten (Injector.hold)
+        at_rest = state in REST_STATES and not self.armed
+        target = self.link.autopilot
+        self.injector.autopilot_kind = self.ingest.autopilots.get(target[0], "") if target else ""
+        self._send(self.injector.update(self.inject_fix, at_rest, self.imu_time_s, target))
 
     def _send(self, out: InjectOutput) -> None:
         for msg in out.messages:
@@ -409,18 +411,20 @@ class LiveService:
                 self._observer(e)
 
     def _request_params(self, now: float) -> None:
-        """PARAM_REQUEST_READ for INS_GYR_CAL and the gyro offsets still unknown, so that the
-        ingestion's hold-back (up to 30 s of IMU) ends as soon as the answers come."""
+        """PARAM_REQUEST_READ for the parameters that say whether the autopilot removed the Earth
+        rate (companion.autopilot: ArduPilot's INS_GYR_CAL and offsets, PX4's EKF2_IMU_CTRL),
+        so that the ingestion's hold-back (up to 30 s of IMU) ends as soon as the answers come."""
         target = self.link.autopilot
         if target is None or self.link.state != "connected" or self._param_tries >= PARAM_TRIES:
             return
         if now < self._next_param_s:
             return
-        params = self.ingest.params
-        cal = params.get((target[0], "INS_GYR_CAL"))
-        if cal is not None and (cal == 0 or all((target[0], n) in params for n in GYRO_PARAMS[1:])):
+        known = {name: values[-1][0] for (sysid, name), values in self.ingest.params.items()
+                 if sysid == target[0]}
+        kind = self.ingest.autopilots.get(target[0], autopilot.UNKNOWN)
+        missing = autopilot.params_to_ask(kind, known)
+        if not missing:
             return
-        missing = [n for n in GYRO_PARAMS if (target[0], n) not in params]
         for name in missing:
             msg = mavlink2.MAVLink_param_request_read_message(
                 target[0], target[1], name.encode("ascii"), -1

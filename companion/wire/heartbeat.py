@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3  # MAV_AUTOPILOT: ArduPilot
 MAV_AUTOPILOT_INVALID = 8  # MAV_AUTOPILOT: not an autopilot (a GCS, a companion)
+MAV_AUTOPILOT_PX4 = 12  # MAV_AUTOPILOT: PX4
 MAV_MODE_FLAG_SAFETY_ARMED = 128  # HEARTBEAT base_mode bit
 # HEARTBEAT types that are never the autopilot (pymavlink mavfile.probably_vehicle_heartbeat):
 # MAV_TYPE_ANTENNA_TRACKER, GCS, ONBOARD_CONTROLLER, GIMBAL, ADSB, CAMERA.
