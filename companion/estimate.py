@@ -34,6 +34,10 @@ CALIBRATED_AWAY_RATIO = 0.5  # below this fraction of Omega: the boot calibratio
 # First-order propagation through atan2 holds while the gyro's 1-sigma error is small against its
 # reading; beyond 30 % (17 deg of direction) latitude and heading are reported as unknown (inf).
 LINEAR_LIMIT = 0.3
+# A rest "lasts min_rest_s" within one tick of the finest IMU clock (time_usec): the pipeline
+# fires the first fix at the first sample with t >= t_first + min_rest_s, and t - t_first can
+# then round to a hair below min_rest_s (10.0 s "shorter than 10 s" was the first fix's verdict).
+DURATION_TOLERANCE_S = 1e-6
 
 
 class StreamFacts(NamedTuple):
@@ -147,6 +151,10 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
     return reasons
 
 
+def rest_long_enough(duration_s: float, min_rest_s: float) -> bool:
+    return duration_s >= min_rest_s - DURATION_TOLERANCE_S
+
+
 def _earth_rate_tolerance(sigma_rad_s: float) -> float:
     """How far |mean gyro| may stray from Omega before the error model is plainly violated."""
     return EARTH_RATE_CONSISTENCY_SIGMA * sigma_rad_s + 0.02 * EARTH_RATE_RAD_S
@@ -174,7 +182,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
     """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ')."""
     cov_w, cov_f = measurement_covariances(summary, settings, stream)
     reasons = _sensor_reasons(summary, settings, stream, cov_w)
-    if summary.duration_s < settings.estimate.min_rest_s:
+    if not rest_long_enough(summary.duration_s, settings.estimate.min_rest_s):
         reasons.append(f"rest of {summary.duration_s:.1f} s is shorter than min_rest_s "
                        f"{settings.estimate.min_rest_s:g} s")
     sol: FixSolution | None = None

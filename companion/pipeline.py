@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.estimate import StreamFacts, estimate_fix
+from companion.estimate import StreamFacts, estimate_fix, rest_long_enough
 from companion.fix import Fix
 from companion.gapfill import GapFiller
 from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
@@ -920,7 +920,8 @@ class Pipeline:
             end_t = min(end_t, seg.check.t_start_s)
         self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
         stats = seg.stats
-        if stats.n >= 2 and stats.t_last_s - stats.t_first_s >= self.settings.estimate.min_rest_s:
+        if stats.n >= 2 and rest_long_enough(stats.t_last_s - stats.t_first_s,
+                                             self.settings.estimate.min_rest_s):
             self._emit_fix(run, seg, True, events)
         self._counters.segments += 1
         events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n_real,

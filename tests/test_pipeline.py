@@ -233,6 +233,19 @@ def rest_stream(rate=100.0, duration_s=60.0, seed=0, t0=100.0):
     return t, w, f
 
 
+@pytest.mark.parametrize("rate, t0", [(50.0, 9.9), (100.0, 100.0), (200.0, 0.3), (50.0, 1234.56)])
+def test_the_first_fix_has_min_rest_s_of_data_whatever_the_clock_round_off(rate, t0):
+    """The first fix fires at the first sample with t >= t_first + min_rest_s; its own span must
+    then count as min_rest_s (seen live: "rest of 10.0 s is shorter than min_rest_s 10 s")."""
+    t, w, f = rest_stream(rate=rate, duration_s=14.0, t0=t0)
+    t = np.round(t * 1e6) * 1e-6  # time_usec * 1e-6, as the ingestion makes it
+    cfg = PipelineSettings(estimate=EstimateSettings(min_rest_s=10.0, update_interval_s=100.0), **NAV)
+    _, events = run(cfg, t, w, f)
+    first = of(events, FixUpdate)[0].fix
+    assert first.t_end_s - first.t_start_s == pytest.approx(10.0, abs=1.5 / rate)
+    assert "shorter than min_rest_s" not in first.reason
+
+
 def test_nan_samples_are_dropped_and_a_nan_span_is_an_outage():
     t, w, f = rest_stream()
     w[1000, 1] = np.nan  # one bad sample: dropped, the rest goes on
