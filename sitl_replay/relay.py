@@ -8,6 +8,7 @@ import selectors
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -34,6 +35,17 @@ class LaneCounters:
     repeated: int = 0
     delayed: int = 0
     errors: int = 0
+    blacked_out: int = 0
+
+
+@dataclass(frozen=True)
+class Blackout:
+    """The link goes dead both ways for duration_s (wall seconds) when the first service-to-vehicle
+    datagram for which trigger(datagram) is true passes: that datagram and everything after it is
+    dropped until then (a radio fade exactly as a command leaves). Once per relay."""
+
+    trigger: Callable[[bytes], bool]
+    duration_s: float
 
 
 class _Lane:
@@ -97,7 +109,7 @@ class LossyRelay:
     delay: probability of holding a datagram and sending it right after the next one (a reorder;
     released alone after hold_max_s if no next one comes). Sockets are bound on construction
     (listen port 0 picks a free one: see listen_address); start() runs the thread, stop() ends
-    it within a second; also a context manager.
+    it within a second; also a context manager. blackout: see Blackout.
     """
 
     def __init__(
@@ -110,6 +122,7 @@ class LossyRelay:
         seed: int = 0,
         bursty: tuple[float, float] | None = None,
         hold_max_s: float = 0.5,
+        blackout: Blackout | None = None,
     ) -> None:
         rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
         args = (_check(drop, "drop"), _check(repeat, "repeat"), _check(delay, "delay"), bursty)
@@ -117,6 +130,8 @@ class LossyRelay:
         self.forward = forward
         self.hold_max_s = float(hold_max_s)
         self.vehicle_peer: Address | None = None
+        self.blackout = blackout
+        self.blackout_until_s: float | None = None  # set when it triggered
         self._vehicle_sock = self._bound(listen)
         self._service_sock = self._bound((listen[0], 0))
         self._stop = threading.Event()
@@ -198,8 +213,22 @@ class LossyRelay:
                 continue
             if upstream:
                 self.vehicle_peer = sender
+            now = time.monotonic()
+            if self._blacked_out(data, upstream, now):
+                lane.counters.blacked_out += 1
+                continue
             to = self.forward if upstream else self.vehicle_peer
-            self._send(lane, out, lane.admit(data, time.monotonic()), to)
+            self._send(lane, out, lane.admit(data, now), to)
+
+    def _blacked_out(self, data: bytes, upstream: bool, now_s: float) -> bool:
+        b = self.blackout
+        if b is None:
+            return False
+        if self.blackout_until_s is None:
+            if upstream or not b.trigger(data):
+                return False
+            self.blackout_until_s = now_s + b.duration_s
+        return now_s < self.blackout_until_s
 
     def _run(self) -> None:
         try:

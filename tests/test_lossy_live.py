@@ -68,3 +68,38 @@ def test_a_lossy_radio_still_gets_origin_home_and_gps_input_only_at_rest(sim, dr
     assert motions and drive_off_s <= motions[0] <= drive_off_s + 1.0
     fixes = [p for p in got if p.get("type") == "fix"]
     assert fixes and fixes[-1]["valid"]
+
+
+def _is_origin_command(datagram: bytes) -> bool:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    try:
+        msgs = mavlink2.MAVLink(None).parse_buffer(datagram) or []
+    except Exception:  # not MAVLink: not the trigger
+        return False
+    return any(m.get_type() == "COMMAND_INT" and m.command == 611 for m in msgs)
+
+
+def test_a_command_lost_as_the_link_fades_is_sent_again_with_the_same_fix(sim):
+    """Issue: the link paused for 2 s exactly when the origin command left; the command was lost,
+    then "fix predates the last motion" and the valid fix was never sent. Here the relay goes dead
+    both ways for 0.3 s wall (3 s of IMU at 10x) as the first MAV_CMD_DO_SET_GLOBAL_ORIGIN passes;
+    no refined fix follows (update_interval_s 3600), so only a retry of the same fix can set it."""
+    from sitl_replay.relay import Blackout
+
+    d, truth, base = sim
+
+    def make_config(port: int):
+        return live_config(base, port, inject={"mode": "origin+home"},
+                           estimate={"min_rest_s": 16.0, "update_interval_s": 3600.0})
+
+    relay = {"drop": 0.0, "repeat": 0.0, "delay": 0.0, "blackout": Blackout(_is_origin_command, 0.3)}
+    events, rc = run_live(d / "rest.tlog", make_config, relay=relay, speed=10.0)
+    assert rc == 0
+    inject = [e for e in events if isinstance(e, InjectEvent) and e.action == "origin"]
+    sent = [e for e in inject if e.outcome in ("sent", "retry")]
+    confirmed = [e for e in inject if e.outcome == "confirmed"]
+    assert len(sent) >= 2 and confirmed, [(e.outcome, e.reason) for e in inject]
+    assert sent[1].reason.split(" (")[0] == sent[0].reason.split(" (")[0]  # the same position again
+    assert not any(e.reason == "fix predates the last motion" for e in inject)
+    assert confirmed[0].time_s < phase(truth, "drive_off")["t_start_s"]

@@ -18,7 +18,7 @@ from helpers_net import REPO, Peer, free_udp_port, is_type, udp_bound, wait_unti
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sitl_replay.cli import main as sitl_main
-from sitl_replay.relay import LossyRelay
+from sitl_replay.relay import Blackout, LossyRelay
 
 LOOPBACK = "127.0.0.1"
 CLEAN = {"drop": 0.0, "repeat": 0.0, "delay": 0.0}
@@ -87,7 +87,8 @@ def test_clean_relay_forwards_everything_in_order_both_ways(ends):
         up, down = through(relay, vehicle, service, 100)
     assert up == [b"up%d" % i for i in range(100)]
     assert down == [b"down%d" % i for i in range(100)]
-    clean = {"received": 100, "forwarded": 100, "dropped": 0, "repeated": 0, "delayed": 0, "errors": 0}
+    clean = {"received": 100, "forwarded": 100, "dropped": 0, "repeated": 0, "delayed": 0, "errors": 0,
+             "blacked_out": 0}
     assert relay.counters() == {"up": clean, "down": clean}
 
 
@@ -111,6 +112,28 @@ def test_a_held_datagram_goes_alone_after_hold_max(ends):
         service.settimeout(2.0)
         assert service.recvfrom(100)[0] == b"only"
         assert 0.09 <= time.monotonic() - t0 < 1.0
+
+
+def test_blackout_drops_the_trigger_and_both_ways_for_its_duration_once(ends):
+    vehicle, service = ends
+    blackout = Blackout(lambda d: d.startswith(b"cmd"), 0.5)
+    with LossyRelay((LOOPBACK, 0), service.getsockname(), **CLEAN, blackout=blackout) as relay:
+        vehicle.sendto(b"hello", relay.listen_address)  # the relay learns the vehicle's address
+        assert [d for d, _ in recv_all(service)] == [b"hello"]
+        service.sendto(b"ack", relay.service_side_address)
+        service.sendto(b"cmd1", relay.service_side_address)  # lost, and the link is dead
+        t0 = time.monotonic()
+        service.sendto(b"down-during", relay.service_side_address)
+        vehicle.sendto(b"up-during", relay.listen_address)
+        during_up, during_down = recv_all(service, 0.2), recv_all(vehicle, 0.2)
+        assert time.monotonic() - t0 < 0.5  # (else the check below proves nothing)
+        assert not during_up and [d for d, _ in during_down] == [b"ack"]
+        assert wait_until(lambda: time.monotonic() - t0 > 0.6, 2.0)
+        service.sendto(b"cmd2", relay.service_side_address)  # once only
+        vehicle.sendto(b"up-after", relay.listen_address)
+        assert [d for d, _ in recv_all(vehicle)] == [b"cmd2"]
+        assert [d for d, _ in recv_all(service)] == [b"up-after"]
+    assert relay.counters()["down"]["blacked_out"] == 2 and relay.counters()["up"]["blacked_out"] == 1
 
 
 def test_lossy_counters_match_what_arrived_and_repeat_with_the_seed(ends):
