@@ -9,6 +9,7 @@ import json
 import math
 import os
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -306,6 +307,43 @@ def test_gps_input_while_at_rest_and_never_after_the_drive_off(live, sim):
 
 
 # --- signals ---------------------------------------------------------------------------------
+
+
+def test_sigterm_during_a_blocked_tcp_connect_exits_within_2_s(tmp_path):
+    """A TCP peer that never accepts (a loopback listener with a full backlog drops SYNs, as a
+    dead host does): the connect blocked the loop for link_timeout_s (28.5 s with 30)."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(0)
+    port = srv.getsockname()[1]
+    fill = []
+    for _ in range(4):
+        c = socket.socket()
+        c.setblocking(False)
+        c.connect_ex(("127.0.0.1", port))
+        fill.append(c)
+    cfg = tmp_path / "run.toml"
+    cfg.write_text((REPO / "configs" / "navigation_grade.toml").read_text()
+                   + f'\n[mavlink]\nurl = "tcp:127.0.0.1:{port}"\nlink_timeout_s = 30.0\n'
+                   + '\n[zenoh]\nenabled = false\n')
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "run", "--config", str(cfg)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.5)  # started, and into a connect (they are retried every reopen_period_s)
+        assert proc.poll() is None
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=10.0)
+        elapsed = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for c in fill:
+            c.close()
+        srv.close()
+    err = proc.stderr.read()
+    assert rc == 0 and elapsed < 2.0, (rc, elapsed, err[-2000:])
+    assert "companion run: stopping" in err
 
 
 @pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGHUP])

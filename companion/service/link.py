@@ -239,6 +239,12 @@ class _StreamRequest:
     deadline_s: float | None = None
 
 
+# A TCP connect blocks the service's one loop: bounded so that a stop (SIGTERM) is never held up
+# longer (the README promises an exit within 2 s); a peer slower to accept is tried again every
+# reopen_period_s. A connect on loopback or a LAN takes well under a millisecond.
+CONNECT_TIMEOUT_S = 1.0
+
+
 @contextlib.contextmanager
 def _connect_timeout(timeout_s: float | None):
     """pymavlink's tcp: connects a blocking socket with no timeout: to a host that does not
@@ -322,7 +328,8 @@ class MavlinkLink:
     def _open(self, now: float, events: list[LinkEvent]) -> None:
         s = self.settings
         try:
-            with _connect_timeout(s.link_timeout_s if s.url.startswith("tcp:") else None):
+            tcp = s.url.startswith("tcp:")
+            with _connect_timeout(min(s.link_timeout_s, CONNECT_TIMEOUT_S) if tcp else None):
                 conn = self._connect(
                     s.url,
                     baud=s.baud,
