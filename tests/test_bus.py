@@ -311,3 +311,47 @@ def test_listen_skips_garbage_with_a_short_warning_and_no_traceback(bus, capsys)
     assert result == [0] and json.loads(out.getvalue())["type"] == "fix"
     assert "ignored a payload" in err and "Traceback" not in err and "xxxx" not in err
     assert len(err.splitlines()) <= 3 and len(err) < 1000
+
+
+def test_a_second_service_on_the_same_prefix_is_refused_and_a_late_one_is_logged(bus, caplog):
+    with caplog.at_level(logging.ERROR, logger="companion.service.bus"):
+        second = FixBus(peer_settings(connect_port=bus.port)).start()
+        try:
+            why = second.prefix_conflict(5.0)
+            assert why is not None and repr(PREFIX) in why and "taken by another running service" in why
+            assert not second.is_open and second.counters["prefix_conflicts"] == 1
+        finally:
+            second.close()
+        other = FixBus(dataclasses.replace(peer_settings(connect_port=bus.port), key_prefix="test/other"))
+        other.start()
+        try:
+            assert other.prefix_conflict(5.0) is None and other.is_open  # another prefix: fine
+        finally:
+            other.close()
+        assert not [r for r in caplog.records if "another service now publishes" in r.getMessage()]
+        # One that joins later (two networks merged): its token is seen and said, once.
+        raw = zenoh.open(peer_settings(connect_port=bus.port).zenoh_config())
+        try:
+            token = raw.liveliness().declare_token(f"{PREFIX}/service/intruder")
+            assert wait_until(lambda: bus.counters["prefix_conflicts"] == 1, 5.0)
+            token.undeclare()
+        finally:
+            raw.close()
+    assert [r.getMessage() for r in caplog.records if "another service now publishes" in r.getMessage()]
+
+
+def test_companion_run_refuses_a_taken_prefix_with_exit_2_and_one_line(bus, tmp_path):
+    from helpers_net import free_udp_port
+
+    cfg = tmp_path / "run.toml"
+    cfg.write_text((REPO / "configs" / "navigation_grade.toml").read_text()
+                   + f'\n[mavlink]\nurl = "udpin:127.0.0.1:{free_udp_port()}"\n'
+                   + f'\n[zenoh]\nkey_prefix = "{PREFIX}"\nconnect = ["tcp/127.0.0.1:{bus.port}"]\n')
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "companion", "run", "--config", str(cfg)], cwd=REPO,
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2, proc.stderr
+    lines = [x for x in proc.stderr.splitlines() if x.strip()]
+    errors = [x for x in lines if "error" in x.lower()]
+    assert len(errors) == 1 and PREFIX in errors[0] and "Traceback" not in proc.stderr, proc.stderr
+    assert time.monotonic() - t0 < 10.0

@@ -1,5 +1,8 @@
 """Zenoh publishing: {key_prefix}/fix (Fix JSON), {key_prefix}/status, and a queryable that answers
 the last fix; the session opens in the background, so an absent router never blocks the service.
+A liveliness token {key_prefix}/service/{zid} says the prefix is in use: a second service that
+finds one when its session opens refuses to start (two services on one prefix would alternate
+their statuses and answer one query twice); one that appears later is logged as an error.
 
 listen() is `companion listen`: it prints what arrives on both keys as JSON lines.
 """
@@ -27,6 +30,7 @@ log = logging.getLogger(__name__)
 
 ZENOH_MODES = ("peer", "client", "router")
 _RETRY_MAX_S = 30.0
+PREFIX_QUERY_S = 1.0  # liveliness query for another service on the prefix (answers come in ms)
 
 
 class BusError(ValueError):
@@ -71,6 +75,11 @@ class BusSettings:
     @property
     def status_key(self) -> str:
         return f"{self.key_prefix}/status"
+
+    @property
+    def service_tokens(self) -> str:
+        """Liveliness key expression of the services on this prefix (one token per session)."""
+        return f"{self.key_prefix}/service/*"
 
     @classmethod
     def from_config(cls, zenoh_cfg: Any, **overrides: Any) -> BusSettings:
@@ -131,8 +140,12 @@ class FixBus:
         self._entities: list[Any] = []
         self._last_fix: str | None = None
         self._last_status: str | None = None
-        self.counters = {"fix_put": 0, "status_put": 0, "dropped": 0, "queries": 0, "open_failures": 0}
+        self.counters = {"fix_put": 0, "status_put": 0, "dropped": 0, "queries": 0, "open_failures": 0,
+                         "prefix_conflicts": 0}
         self.last_error: str | None = None
+        self.conflict: str | None = None  # another service held the prefix when the session opened
+        self._settled = threading.Event()  # opened, or refused because of a conflict
+        self._start_checked = threading.Event()  # prefix_conflict() returned: the service runs
 
     # --- lifecycle -------------------------------------------------------------------------------
 
@@ -144,6 +157,14 @@ class FixBus:
             self._thread = threading.Thread(target=self._open_loop, name="zenoh-open", daemon=True)
             self._thread.start()
         return self
+
+    def prefix_conflict(self, timeout_s: float) -> str | None:
+        """Wait up to timeout_s for the session; why the prefix cannot be used, or None (also
+        when the session is not open yet: it keeps trying, and checks when it opens)."""
+        self._settled.wait(timeout_s)
+        if self.conflict is None:
+            self._start_checked.set()
+        return self.conflict
 
     def wait_open(self, timeout_s: float) -> bool:
         """True once the session is open (for tests and for `companion listen`)."""
@@ -193,6 +214,9 @@ class FixBus:
                 delay = min(2 * delay, _RETRY_MAX_S)
                 continue
             try:
+                if self._prefix_taken(session):
+                    session.close()
+                    return
                 self._declare(session)
             except zenoh.ZError as exc:
                 self.last_error = str(exc).splitlines()[0]
@@ -205,12 +229,38 @@ class FixBus:
                 self._close_session()
             return
 
+    def _prefix_taken(self, session: Any) -> bool:
+        """Another session's liveliness token on {prefix}/service/*: note the conflict."""
+        s = self.settings
+        replies = session.liveliness().get(s.service_tokens, timeout=PREFIX_QUERY_S)
+        others = [str(r.ok.key_expr) for r in replies if r.ok is not None]
+        if not others:
+            return False
+        self.counters["prefix_conflicts"] += 1
+        self.conflict = (f"zenoh.key_prefix {s.key_prefix!r} is taken by another running service "
+                         f"(liveliness token {others[0]}): give each vehicle its own key_prefix")
+        self._settled.set()
+        if self._start_checked.is_set():  # the service started meanwhile: say it here
+            log.error("zenoh: %s; not publishing", self.conflict)
+        return True
+
+    def _on_token(self, sample: Any, own: str) -> None:
+        """Zenoh's thread: a service appeared on (or left) our prefix after we started."""
+        key = str(sample.key_expr)
+        if key != own and sample.kind == zenoh.SampleKind.PUT:
+            self.counters["prefix_conflicts"] += 1
+            log.error("zenoh: another service now publishes on %s (liveliness token %s): "
+                      "statuses and fixes from two vehicles are mixed", self.settings.key_prefix, key)
+
     def _declare(self, session: Any) -> None:
         s = self.settings
+        own = s.service_tokens.removesuffix("*") + str(session.info.zid())
         enc = zenoh.Encoding.APPLICATION_JSON
         pub_fix = session.declare_publisher(s.fix_key, encoding=enc)
         pub_status = session.declare_publisher(s.status_key, encoding=enc)
         entities = [
+            session.liveliness().declare_token(own),
+            session.liveliness().declare_subscriber(s.service_tokens, lambda smp: self._on_token(smp, own)),
             session.declare_queryable(s.fix_key, self._on_query),
             pub_fix.declare_matching_listener(lambda st: self._on_matching(st, "fix")),
             pub_status.declare_matching_listener(lambda st: self._on_matching(st, "status")),
@@ -220,6 +270,7 @@ class FixBus:
             self._entities = entities
             fix, status = self._last_fix, self._last_status
         self._opened.set()
+        self._settled.set()
         log.info("zenoh: %s session open, publishing on %s/{fix,status}", s.mode, s.key_prefix)
         # Whatever was published before the session existed goes out now.
         if fix is not None:

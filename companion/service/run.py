@@ -58,6 +58,9 @@ FIX_REPUBLISH_S = 5.0
 # PARAM_REQUEST_READ for the boot gyro calibration: tries per connection and their spacing.
 PARAM_TRIES = 3
 PARAM_RETRY_S = 2.0
+# At start, the Zenoh session is given this long to open and look for another service on the
+# prefix (a peer session on loopback opens in ~5 ms; one that cannot open yet checks when it does).
+PREFIX_CHECK_S = 1.0
 BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
 HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
 REST_STATES = frozenset({"collecting", "fixed"})
@@ -189,6 +192,9 @@ class LiveService:
             opener()
         if self.bus is not None:
             self.bus.start()
+            conflict = self.bus.prefix_conflict(PREFIX_CHECK_S)
+            if conflict is not None:
+                raise ServiceError(conflict)
         if self.state_file is not None:
             restored = self.state_file.load()
             if restored is not None:
@@ -539,7 +545,11 @@ def run_service(
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
         previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda *_: report.set())
     try:
-        service.start()
+        try:
+            service.start()
+        except ServiceError as exc:
+            print(f"companion run: error: {exc}", file=sys.stderr)
+            return 2
         log.info(
             "companion run: listening on %s, inject %s, zenoh %s",
             cfg.mavlink.url,
