@@ -14,6 +14,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
+from companion.files import read_small_file
 from companion.locators import key_prefix_error, locator_error
 from companion.nav import Landmark
 from companion.nav.longitude import DEFAULT_MAX_RANGE_M
@@ -22,6 +23,7 @@ from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 
 IMU_MESSAGES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
 INJECT_MODES = ("origin", "home", "gps_input", "external_position")
+CONFIG_MAX_BYTES = 1 << 20  # a config with many landmarks is a few kB
 
 
 class ConfigError(ValueError):
@@ -231,10 +233,12 @@ def load_config(path: str | Path | None) -> Config:
         return Config()
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = read_small_file(p, CONFIG_MAX_BYTES).decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{p}: config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc})") from None
+    except ValueError as exc:  # not a regular file, or too large
         raise ConfigError(f"{p}: cannot read config ({exc})") from None
     try:
         data = tomllib.loads(text)

@@ -103,6 +103,24 @@ def test_file_errors_are_one_line(tmp_path):
         load_config(bad)
 
 
+def test_a_config_that_is_not_a_small_regular_file_is_refused_at_once(tmp_path):
+    """A FIFO blocked start-up (and SIGTERM) waiting for a writer; /dev/zero never ends."""
+    import os
+    import time
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    zero = tmp_path / "zero.toml"
+    zero.symlink_to("/dev/zero")
+    big = tmp_path / "big.toml"
+    big.write_text("# " + "x" * (2 << 20) + "\n")
+    for path, why in ((fifo, "not a regular file"), (zero, "not a regular file"), (big, "more than")):
+        t0 = time.monotonic()
+        with pytest.raises(ConfigError, match=why) as exc:
+            load_config(path)
+        assert time.monotonic() - t0 < 1.0 and str(path) in str(exc.value)
+
+
 def test_inject_modes_parse():
     cfg = parse_config({"inject": {"mode": "origin+home+gps_input"}})
     assert cfg.inject.modes == {"origin", "home", "gps_input"}

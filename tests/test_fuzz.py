@@ -1,6 +1,7 @@
 """Fuzzing that stays in the suite (bounded examples): the config loader and the state-file loader
 take documents built from their own schemas with wrong types and values, the tlog reader takes a
-real log truncated, spliced and bit-flipped. The only answers: a Config or a ConfigError, a Fix or
+real log truncated, spliced and bit-flipped, and the live stream parser takes its frames (and
+random bytes) cut into any datagrams. The only answers: a Config or a ConfigError, a Fix or
 None with one warning; the reader's counters, never an exception."""
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from hypothesis import strategies as st
 from companion.config import Config, ConfigError, parse_config
 from companion.fix import Fix
 from companion.service.statefile import StateFile
-from companion.wire.reader import read_tlog
+from companion.wire.reader import StreamParser, read_tlog
 
 ROOT = Path(__file__).parent.parent
 SAMPLE = ROOT / "sitl_replay" / "data" / "sample_nav.tlog"
@@ -112,3 +113,52 @@ def test_the_tlog_reader_survives_truncation_splices_and_bit_flips(sample_head, 
 
     frames = sum(len(batch) for batch in read_tlog(io.BytesIO(bytes(data))))
     assert 0 <= frames <= len(data) // 8
+
+
+@pytest.fixture(scope="module")
+def sample_stream() -> bytes:
+    """The first frames of the bundled log as the link would carry them: no tlog stamps."""
+    import io
+
+    out = bytearray()
+    for batch in read_tlog(io.BytesIO(SAMPLE.read_bytes()[:30_000])):
+        for i in range(len(batch)):
+            out += batch.raw(i)
+    return bytes(out)
+
+
+def _parse_in_pieces(data: bytes, cuts: list[int]) -> list[bytes]:
+    parser, frames, last = StreamParser(), [], 0
+    for c in sorted({min(c, len(data)) for c in cuts} | {len(data)}):
+        batch = parser.feed(data[last:c], arrival_usec=c)
+        frames += [batch.raw(i) for i in range(len(batch))]
+        last = c
+        assert parser.pending_bytes < 300  # never more than one frame held back
+    return frames
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cuts=st.lists(st.integers(0, 30_000), max_size=40), splice=st.integers(0, 30_000),
+       flips=st.lists(st.tuples(st.integers(0, 29_999), st.integers(0, 7)), max_size=10))  # fmt: skip
+def test_the_stream_parser_is_split_invariant_and_survives_flips_and_splices(
+        sample_stream, cuts, splice, flips):
+    """Any datagram boundaries give the frames one feed gives; intact, those are the log's own."""
+    intact = _parse_in_pieces(sample_stream, [])
+    assert b"".join(intact) == sample_stream  # every frame of a clean stream, byte for byte
+    data = bytearray(sample_stream[:splice] + sample_stream[splice + 7:])  # a torn datagram
+    for pos, bit in flips:
+        if pos < len(data):
+            data[pos] ^= 1 << bit
+    whole = _parse_in_pieces(bytes(data), [])
+    assert _parse_in_pieces(bytes(data), cuts) == whole
+    damaged = len(flips) + 2  # each flip spoils one frame; the splice at most two
+    known = set(intact)
+    assert sum(f in known for f in whole) >= len(intact) - damaged  # the others all survive
+    assert sum(f not in known for f in whole) <= damaged  # and nothing is made up elsewhere
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(max_size=4000), st.lists(st.integers(0, 4000), max_size=20))
+def test_the_stream_parser_takes_random_bytes_without_an_exception(data, cuts):
+    frames = _parse_in_pieces(data, cuts)
+    assert all(len(f) >= 8 for f in frames)  # only whole frames come out

@@ -12,12 +12,12 @@ import json
 import logging
 import math
 import os
-import stat
 import tempfile
 import typing
 from pathlib import Path
 from typing import Any
 
+from companion.files import read_small_file
 from companion.fix import Fix
 
 log = logging.getLogger(__name__)
@@ -124,24 +124,6 @@ def check_fix_fields(d: dict[str, Any]) -> None:
                              else (-math.inf, math.inf))
         if base in (int, float) and not lo <= v <= hi:
             raise ValueError(f"{f.name} {v!r} is outside [{lo}, {hi}]")
-
-
-def read_small_file(path: Path, limit: int) -> bytes:
-    """A regular file's bytes, at most limit: opened without blocking (a FIFO would wait for a
-    writer), refused unless regular (a link to /dev/zero never ends), refused when larger."""
-    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ValueError("not a regular file")
-        if st.st_size > limit:
-            raise ValueError(f"{st.st_size} bytes, more than {limit}")
-        data = os.read(fd, limit + 1)
-    finally:
-        os.close(fd)
-    if len(data) > limit:
-        raise ValueError(f"more than {limit} bytes")
-    return data
 
 
 def write_atomic(path: Path, data: bytes) -> None:
