@@ -1,7 +1,18 @@
-"""An ArduPilot-like autopilot for tests: replays a tlog's frames over a real MAVLink link, paced
-by their stamps, and answers origin/home/stream commands as a real ArduCopter does (MAVLINK.md).
+"""An autopilot for tests: replays a tlog's frames over a real MAVLink link, paced by their
+stamps, and answers origin/home/stream commands as a real ArduCopter does (MAVLINK.md), or, with
+`--autopilot px4`, as a real PX4 does.
 
 `sitl-replay stream X.tlog --url udpout:127.0.0.1:14550 --speed 5 --record out.jsonl` (main()).
+`sitl-replay stream X.tlog --url udpin:0.0.0.0:14540 --autopilot px4 --ekf2-imu-ctrl 6`
+
+The PX4 personality (MAVLINK.md "Observed on a real PX4", PX4-Autopilot sources named where used):
+HEARTBEAT autopilot MAV_AUTOPILOT_PX4; COMMAND_INT only in MAV_FRAME_GLOBAL_INT (else result 9);
+MAV_CMD_DO_SET_GLOBAL_ORIGIN unsupported, SET_GPS_GLOBAL_ORIGIN echoed each time (EKF2 moves its
+origin), GPS_GLOBAL_ORIGIN streamed at 0.1 Hz once set; DO_SET_HOME without an origin; EKF2's
+MAV_CMD_EXTERNAL_POSITION_ESTIMATE rule; one parameter, EKF2_IMU_CTRL (int32 sent bytewise in the
+float); HIGHRES_IMU minus a simulated EKF2 gyro-bias estimate while its bit 0 is set (not when the
+log itself comes from a PX4: those frames are already corrected); the log's PARAM_VALUEs are not
+replayed; a listening UDP link (udpin:) answers only the first peer that talked to it.
 """
 
 from __future__ import annotations
@@ -27,6 +38,18 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 from companion.wire.reader import TlogError, read_tlog
+from sitl_replay.px4 import (
+    EKF2_IMU_CTRL,
+    EKF2_IMU_CTRL_DEFAULT,
+    EKF2_IMU_CTRL_GYRO_BIAS,
+    EKF2_IMU_CTRL_MAX,
+    MAV_AUTOPILOT_PX4,
+    MAV_PARAM_TYPE_INT32,
+    MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME,
+    GyroBiasLowPass,
+    int32_as_param_float,
+    param_float_as_int32,
+)
 
 # In MAVLink's development.xml only, not yet in the ardupilotmega dialect pymavlink ships.
 MAV_CMD_DO_SET_GLOBAL_ORIGIN = 611
@@ -66,6 +89,13 @@ DEAD_RECKONING_AFTER_S = 3.0
 # GPS_GLOBAL_ORIGIN follows SET_GPS_GLOBAL_ORIGIN "within about 10 ms" (MAVLINK.md, observed).
 ORIGIN_REPLY_DELAY_S = 0.01
 
+AUTOPILOTS = ("ardupilot", "px4")
+# PX4 streams GPS_GLOBAL_ORIGIN at 0.1 Hz once an origin exists (MAVLINK.md).
+PX4_ORIGIN_STREAM_PERIOD_S = 10.0
+MAVLINK_MSG_ID_GPS_RAW_INT = 24
+GPS_FIX_TYPE_OFFSET = 28  # GPS_RAW_INT payload: time_usec Q, lat/lon/alt i, eph/epv/vel/cog H, fix_type
+GPS_FIX_3D = 3
+
 _POLL_S = 0.05  # longest wait in the loop: signals and pauses are noticed within this
 _BURST = 256  # log frames sent per loop turn at most, so commands are answered in between
 
@@ -93,8 +123,19 @@ class EmulatorSettings:
     signing_key_hex: str | None = None
     heartbeat_hz: float = 1.0
     armed_at_s: float | None = None  # replay position (log seconds) from which HEARTBEAT says armed
+    autopilot: str = "ardupilot"  # or "px4": whose protocol the emulator plays
+    ekf2_imu_ctrl: int | None = None  # px4 only; None: PX4's default, 7
 
     def __post_init__(self) -> None:
+        if self.autopilot not in AUTOPILOTS:
+            raise EmulatorError(f"--autopilot must be ardupilot or px4, got {self.autopilot!r}")
+        if self.ekf2_imu_ctrl is not None:
+            if self.autopilot != "px4":
+                raise EmulatorError("--ekf2-imu-ctrl is a PX4 parameter: it needs --autopilot px4")
+            if not 0 <= self.ekf2_imu_ctrl <= EKF2_IMU_CTRL_MAX:
+                raise EmulatorError(
+                    f"--ekf2-imu-ctrl must be a bitmask 0..{EKF2_IMU_CTRL_MAX}, got {self.ekf2_imu_ctrl}"
+                )
         if not (self.speed >= 0 and math.isfinite(self.speed)):
             raise EmulatorError(f"--speed must be a finite number >= 0, got {self.speed}")
         if self.external_position not in ("ardupilot", "accept"):
@@ -243,7 +284,7 @@ class _Decimator:
 
 
 class AutopilotEmulator:
-    """Replays a tlog over a MAVLink connection and plays ArduPilot's command protocol."""
+    """Replays a tlog over a MAVLink connection and plays ArduPilot's (or PX4's) command protocol."""
 
     def __init__(self, settings: EmulatorSettings, *, log: TextIO | None = None) -> None:
         self.s = settings
@@ -254,11 +295,12 @@ class AutopilotEmulator:
             ident = log_identity(settings.tlog)
         except TlogError as exc:
             raise EmulatorError(str(exc)) from None
+        self.px4 = settings.autopilot == "px4"
         self.identity = LogIdentity(
             sysid=settings.sysid or ident.sysid,
             compid=settings.compid or ident.compid,
             mav_type=ident.mav_type,
-            autopilot=ident.autopilot,
+            autopilot=MAV_AUTOPILOT_PX4 if self.px4 else ident.autopilot,
             base_mode=ident.base_mode,
             custom_mode=ident.custom_mode,
             system_status=ident.system_status,
@@ -280,6 +322,20 @@ class AutopilotEmulator:
         self._mav: mavlink2.MAVLink | None = None
         self._sign_replay = settings.signing_key_hex is not None
         self._plain = mavlink2.MAVLink(None)  # decodes recorded (unsigned) frames for re-signing
+        # PX4 state: its one parameter, the simulated EKF2 gyro bias, GPS use, the locked peer.
+        ekf2 = settings.ekf2_imu_ctrl
+        self.ekf2_imu_ctrl = EKF2_IMU_CTRL_DEFAULT if ekf2 is None else ekf2
+        # A log recorded from a PX4 already carries bias-corrected HIGHRES_IMU: not corrected twice.
+        self._simulate_bias = self.px4 and ident.autopilot != MAV_AUTOPILOT_PX4
+        self.gyro_bias: GyroBiasLowPass | None = None
+        if self._simulate_bias and self.ekf2_imu_ctrl & EKF2_IMU_CTRL_GYRO_BIAS:
+            self.gyro_bias = GyroBiasLowPass()
+        self._last_gps_fix_usec: int | None = None  # log time of the last replayed 3D fix
+        self._next_origin_s = 0.0  # monotonic time of the next streamed GPS_GLOBAL_ORIGIN
+        self._lock_peer = False
+        self.peer: tuple[str, int] | None = None
+        if self.px4:
+            self.counters["foreign_peer"] = 0
 
     # --- I/O ---------------------------------------------------------------------------------
 
@@ -302,6 +358,8 @@ class AutopilotEmulator:
         if self.s.signing_key_hex is not None:
             conn.setup_signing(signing_key(self.s.signing_key_hex, "--signing-key"), sign_outgoing=True)
         self._conn, self._mav = conn, mav
+        # Each PX4 UDP link locks onto the first peer that talks to it (MAVLINK.md).
+        self._lock_peer = self.px4 and isinstance(conn, mavutil.mavudp) and conn.udp_server
 
     def _send(self, msg: Any) -> None:
         assert self._mav is not None
@@ -341,13 +399,31 @@ class AutopilotEmulator:
         chunks: list[bytes] = []
         for _ in range(64):
             try:
-                data = conn.recv(65536)
-            except OSError:
+                if self._lock_peer:
+                    data, addr = conn.port.recvfrom(65536)
+                else:
+                    data, addr = conn.recv(65536), None
+            except OSError:  # BlockingIOError included: nothing more to read
                 break
             if not data:
                 break
+            if addr is not None and not self._from_peer(addr):
+                continue
             chunks.append(bytes(data) if not isinstance(data, str) else data.encode("latin-1"))
         return chunks
+
+    def _from_peer(self, addr: tuple[str, int]) -> bool:
+        """PX4's listening UDP link: the first source address is the only one answered, ever."""
+        if self.peer is None:
+            self.peer = addr
+            # pymavlink's udpin sends to every address it has heard from: only to this one now.
+            self._conn.clients = {addr}
+            self._conn.clients_last_alive = {addr: time.time()}
+            self._say(f"link locked onto the first peer {addr[0]}:{addr[1]}")
+        if addr != self.peer:
+            self.counters["foreign_peer"] += 1
+            return False
+        return True
 
     # --- command protocol ----------------------------------------------------------------------
 
@@ -392,14 +468,9 @@ class AutopilotEmulator:
         t = self.last_gps_input_s
         return t is not None and time.monotonic() - t >= self.s.dead_reckoning_after_s
 
-    def _command(self, msg: Any, is_int: bool) -> None:
-        """One COMMAND_LONG or COMMAND_INT addressed to us: answer as ArduPilot does."""
+    def _command_streams(self, msg: Any, cmd: int) -> None:
+        """SET_MESSAGE_INTERVAL and REQUEST_MESSAGE, answered alike by both personalities."""
         R = mavlink2
-        cmd = msg.command
-        if is_int:
-            lat_e7, lon_e7, alt = float(msg.x), float(msg.y), float(msg.z)
-        else:
-            lat_e7, lon_e7, alt = msg.param5 * 1e7, msg.param6 * 1e7, float(msg.param7)
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(msg.param1), float(msg.param2)
             if msg_id not in R.mavlink_map:
@@ -410,7 +481,7 @@ class AutopilotEmulator:
             else:
                 self._decimators[msg_id] = _Decimator(-1.0 if interval_us < 0 else interval_us * 1e-6)
             self._ack(msg, cmd, R.MAV_RESULT_ACCEPTED)
-        elif cmd == R.MAV_CMD_REQUEST_MESSAGE:
+        else:  # MAV_CMD_REQUEST_MESSAGE
             # ArduPilot accepts and then sends the message only if it has one (home unset: none).
             msg_id = int(msg.param1)
             if msg_id == R.MAVLINK_MSG_ID_HOME_POSITION:
@@ -426,6 +497,20 @@ class AutopilotEmulator:
                 self._send_heartbeat()
             else:
                 self._ack(msg, cmd, R.MAV_RESULT_FAILED)
+
+    def _command(self, msg: Any, is_int: bool) -> None:
+        """One COMMAND_LONG or COMMAND_INT addressed to us: answer as ArduPilot does."""
+        if self.px4:
+            self._command_px4(msg, is_int)
+            return
+        R = mavlink2
+        cmd = msg.command
+        if is_int:
+            lat_e7, lon_e7, alt = float(msg.x), float(msg.y), float(msg.z)
+        else:
+            lat_e7, lon_e7, alt = msg.param5 * 1e7, msg.param6 * 1e7, float(msg.param7)
+        if cmd in (R.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_CMD_REQUEST_MESSAGE):
+            self._command_streams(msg, cmd)
         elif cmd == MAV_CMD_DO_SET_GLOBAL_ORIGIN:
             if not is_int:
                 self._ack(msg, cmd, R.MAV_RESULT_UNSUPPORTED)  # a location command: COMMAND_INT only
@@ -466,6 +551,90 @@ class AutopilotEmulator:
         else:
             self._ack(msg, cmd, R.MAV_RESULT_UNSUPPORTED)
 
+    def _gps_in_use(self) -> bool:
+        """PX4: the replayed log showed a 3D fix within the last dead_reckoning_after_s (log time)."""
+        t, now = self._last_gps_fix_usec, self._last_log_usec
+        return t is not None and now is not None and (now - t) * 1e-6 < self.s.dead_reckoning_after_s
+
+    def _command_px4(self, msg: Any, is_int: bool) -> None:
+        """One COMMAND_LONG or COMMAND_INT addressed to us: answer as PX4 does."""
+        R = mavlink2
+        cmd = msg.command
+        if is_int and msg.frame != R.MAV_FRAME_GLOBAL_INT:
+            # PX4 takes COMMAND_INT only in MAV_FRAME_GLOBAL_INT (MAVLINK.md, observed; PX4-Autopilot
+            # PR #26408 "mavlink: COMMAND_INT - reject invalid frame", mavlink_receiver.cpp).
+            self._ack(msg, cmd, MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME)
+            return
+        if is_int:  # mavlink_receiver.cpp: param5/6 = x/y / 1e7 degrees, param7 = z
+            lat_deg, lon_deg, alt = msg.x * 1e-7, msg.y * 1e-7, float(msg.z)
+        else:
+            lat_deg, lon_deg, alt = float(msg.param5), float(msg.param6), float(msg.param7)
+        if cmd in (R.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_CMD_REQUEST_MESSAGE):
+            self._command_streams(msg, cmd)  # as the ArduPilot personality (MAVLINK.md, observed)
+        elif cmd == R.MAV_CMD_DO_SET_HOME:
+            # Commander.cpp VEHICLE_CMD_DO_SET_HOME: "use current" needs a global position (none
+            # here: TEMPORARILY_REJECTED); a given one must be finite (else DENIED). No origin
+            # needed (MAVLINK.md, observed: ACCEPTED, HOME_POSITION follows).
+            if msg.param1 > 0.5:
+                self._ack(msg, cmd, R.MAV_RESULT_TEMPORARILY_REJECTED)
+            elif not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt)) or not (
+                abs(lat_deg) <= 90 and abs(lon_deg) <= 180
+            ):
+                self._ack(msg, cmd, R.MAV_RESULT_DENIED)
+            else:
+                self.home = (round(lat_deg * 1e7), round(lon_deg * 1e7), round(alt * 1000))
+                self._ack(msg, cmd, R.MAV_RESULT_ACCEPTED)
+                self._send(self._home_message())
+        elif cmd == R.MAV_CMD_EXTERNAL_POSITION_ESTIMATE:
+            # PX4-Autopilot src/modules/ekf2/EKF2.cpp, VEHICLE_CMD_EXTERNAL_POSITION_ESTIMATE: taken
+            # while (wind or inertial dead-reckoning, or not in air without GPS) and param2 (processing
+            # time), lat and lon are finite, else TEMPORARILY_REJECTED; then
+            # Ekf::resetGlobalPosToExternalObservation: FAILED for a lat/lon out of range, else
+            # ACCEPTED (param3 accuracy, default when not > 0; altitude optional). The emulated
+            # vehicle never flies: only a GPS fix in the log (GPS_RAW_INT) makes it refuse.
+            if self.s.external_position == "accept":
+                self._ack(msg, cmd, R.MAV_RESULT_ACCEPTED)
+            elif self._gps_in_use() or not all(math.isfinite(v) for v in (msg.param2, lat_deg, lon_deg)):
+                self._ack(msg, cmd, R.MAV_RESULT_TEMPORARILY_REJECTED)
+            elif not (abs(lat_deg) <= 90 and abs(lon_deg) <= 180):
+                self._ack(msg, cmd, R.MAV_RESULT_FAILED)
+            else:
+                self._ack(msg, cmd, R.MAV_RESULT_ACCEPTED)
+        else:
+            # MAV_CMD_DO_SET_GLOBAL_ORIGIN included: "command 611 unsupported" (MAVLINK.md, observed).
+            self._ack(msg, cmd, R.MAV_RESULT_UNSUPPORTED)
+
+    def _param_value_message(self) -> Any:
+        value = int32_as_param_float(self.ekf2_imu_ctrl)
+        return self._mav.param_value_encode(EKF2_IMU_CTRL.encode(), value, MAV_PARAM_TYPE_INT32, 1, 0)
+
+    def _set_ekf2_imu_ctrl(self, value: int) -> None:
+        self.ekf2_imu_ctrl = value
+        if not self._simulate_bias:
+            return
+        if not value & EKF2_IMU_CTRL_GYRO_BIAS:
+            self.gyro_bias = None  # no bias estimation: the gyro passes through unchanged
+        elif self.gyro_bias is None:
+            self.gyro_bias = GyroBiasLowPass()
+
+    def _param_px4(self, msg: Any, kind: str) -> None:
+        """PARAM_REQUEST_READ / _LIST / PARAM_SET for PX4's one emulated parameter."""
+        if kind == "PARAM_REQUEST_READ":
+            # By index when param_index >= 0, else by name; anything unknown gets no answer (PX4's
+            # console complains, the link stays silent: MAVLINK.md).
+            known = msg.param_index == 0 if msg.param_index >= 0 else msg.param_id == EKF2_IMU_CTRL
+            if not known:
+                return
+        elif kind == "PARAM_SET":
+            # mavlink_parameters.cpp: the type must be the parameter's own ("param types mismatch"
+            # otherwise: nothing set), the float's 4 bytes are the int32; the new value is sent back.
+            if msg.param_id != EKF2_IMU_CTRL or msg.param_type != MAV_PARAM_TYPE_INT32:
+                return
+            self._set_ekf2_imu_ctrl(param_float_as_int32(msg.param_value))
+            self._say(f"{EKF2_IMU_CTRL} set to {self.ekf2_imu_ctrl}")
+        self._send(self._param_value_message())  # PARAM_REQUEST_LIST: the whole list, one entry
+        self.counters["answered"] += 1
+
     def handle(self, msg: Any) -> None:
         """One decoded message from the link: record it, then answer what ArduPilot answers."""
         kind = msg.get_type()
@@ -480,9 +649,22 @@ class AutopilotEmulator:
         elif kind == "COMMAND_INT" and self._for_me(msg.target_system, msg.target_component):
             self._command(msg, is_int=True)
         elif kind == "SET_GPS_GLOBAL_ORIGIN" and self._for_me(msg.target_system, None):
+            if self.px4:
+                # No COMMAND_ACK; EKF2 takes every valid origin, moving it (Ekf::setEkfGlobalOrigin
+                # checks the lat/lon range), and GPS_GLOBAL_ORIGIN is echoed at once (MAVLINK.md).
+                if abs(msg.latitude) <= 90e7 and abs(msg.longitude) <= 180e7:
+                    self.origin = (int(msg.latitude), int(msg.longitude), int(msg.altitude))
+                    self._later(ORIGIN_REPLY_DELAY_S, self._origin_message())
+                    self._next_origin_s = time.monotonic() + PX4_ORIGIN_STREAM_PERIOD_S
             # No COMMAND_ACK ever; invalid or repeated ones are dropped silently (MAVLINK.md).
-            if self.origin is None and self._valid_e7(msg.latitude, msg.longitude):
+            elif self.origin is None and self._valid_e7(msg.latitude, msg.longitude):
                 self._set_origin(int(msg.latitude), int(msg.longitude), int(msg.altitude))
+        elif (
+            self.px4
+            and kind in ("PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET")
+            and self._for_me(msg.target_system, msg.target_component)
+        ):
+            self._param_px4(msg, kind)
         elif kind == "GPS_INPUT":
             self.last_gps_input_s = time.monotonic()
         # Anything else (GCS heartbeats, PARAM_REQUEST_LIST, FILE_TRANSFER_PROTOCOL, ...) is
@@ -517,14 +699,47 @@ class AutopilotEmulator:
             offset_s += last_pos + (last_pos / max(count - 1, 1) if count > 1 else 0.01)
 
     def _skip(self, frame: LogFrame) -> bool:
+        if self.px4 and frame.msg_id == mavlink2.MAVLINK_MSG_ID_PARAM_VALUE:
+            return True  # an ArduPilot log's INS_GYR_CAL etc.: PX4 has no such parameters
         if frame.msg_id in _REGENERATED:
             rec = self.log_identity
             if frame.msg_id != 0 or (frame.sysid, frame.compid) == (rec.sysid, rec.compid):
                 return True
         return False
 
+    def _from_log_autopilot(self, frame: LogFrame) -> bool:
+        return (frame.sysid, frame.compid) == (self.log_identity.sysid, self.log_identity.compid)
+
+    def _bias_corrected(self, frame: LogFrame) -> Any | None:
+        """PX4's HIGHRES_IMU: the recorded frame minus the simulated EKF2 gyro-bias estimate, which
+        every recorded sample updates (sent or not); None when nothing is subtracted."""
+        if self.gyro_bias is None or frame.msg_id != mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU:
+            return None
+        if not self._from_log_autopilot(frame):
+            return None
+        try:
+            msg = self._plain.decode(bytearray(frame.raw))
+        except mavlink2.MAVError:
+            return None
+        bx, by, bz = self.gyro_bias.update(msg.time_usec * 1e-6, (msg.xgyro, msg.ygyro, msg.zgyro))
+        msg.xgyro, msg.ygyro, msg.zgyro = msg.xgyro - bx, msg.ygyro - by, msg.zgyro - bz
+        return msg
+
+    def _repack(self, frame: LogFrame, msg: Any) -> bytes:
+        """msg packed as the recorded frame was: its version, sender and sequence number."""
+        v1 = frame.raw[0] == 0xFE
+        packer = mavlink2.MAVLink(None, srcSystem=frame.sysid, srcComponent=frame.compid)
+        packer.seq = frame.raw[2] if v1 else frame.raw[4]
+        return bytes(msg.pack(packer, force_mavlink1=v1))
+
     def _emit(self, frame: LogFrame) -> None:
         t_imu = imu_time_s(frame)
+        if self.px4 and frame.msg_id == MAVLINK_MSG_ID_GPS_RAW_INT and self._from_log_autopilot(frame):
+            hlen = 10 if frame.raw[0] == 0xFD else 6
+            body = frame.raw[hlen : hlen + frame.raw[1]]
+            if len(body) > GPS_FIX_TYPE_OFFSET and body[GPS_FIX_TYPE_OFFSET] >= GPS_FIX_3D:
+                self._last_gps_fix_usec = frame.log_usec
+        corrected = self._bias_corrected(frame)
         dec = self._decimators.get(frame.msg_id)
         if dec is not None:
             clock = t_imu if t_imu is not None else frame.log_usec * 1e-6
@@ -533,9 +748,11 @@ class AutopilotEmulator:
         if self._sign_replay and (frame.sysid, frame.compid) == (self.identity.sysid, self.identity.compid):
             # A signing autopilot signs everything: re-pack the recorded frame with a signature.
             try:
-                self._send(self._plain.decode(bytearray(frame.raw)))
+                self._send(corrected or self._plain.decode(bytearray(frame.raw)))
             except mavlink2.MAVError:
                 return
+        elif corrected is not None:
+            self._conn.write(self._repack(frame, corrected))
         else:
             self._conn.write(frame.raw)
         self.counters["sent_frames"] += 1
@@ -599,6 +816,9 @@ class AutopilotEmulator:
             if now >= next_hb:
                 self._send_heartbeat()
                 next_hb = max(next_hb + hb_period, now)
+            if self.px4 and self.origin is not None and now >= self._next_origin_s:
+                self._send(self._origin_message())
+                self._next_origin_s = now + PX4_ORIGIN_STREAM_PERIOD_S
             sent = 0
             while nxt is not None and sent < _BURST and (speed == 0 or due(nxt[0]) <= now):
                 pos_s, frame = nxt
@@ -640,10 +860,17 @@ class AutopilotEmulator:
             self._service(now, min(_POLL_S, max(0.0, wake - now)), paused=False)
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line on stderr, exit code 2 (as sitl_replay.cli's parser)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="sitl-replay stream",
-        description="Replay a tlog as an ArduPilot-like autopilot over a MAVLink link.",
+        description="Replay a tlog as an ArduPilot-like (or PX4-like) autopilot over a MAVLink link.",
     )
     p.add_argument("tlog", type=Path)
     p.add_argument("--url", default="udpout:127.0.0.1:14550", help="pymavlink connection string")
@@ -665,6 +892,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key (64 hex digits)")
     p.add_argument("--heartbeat-hz", type=float, default=1.0)
     p.add_argument("--armed-at", type=float, metavar="S", help="log seconds into the replay: arm the vehicle")
+    p.add_argument(
+        "--autopilot",
+        default="ardupilot",
+        metavar="ardupilot|px4",
+        help="whose command protocol to play (default ardupilot)",
+    )
+    p.add_argument(
+        "--ekf2-imu-ctrl",
+        type=int,
+        metavar="N",
+        help=f"px4: EKF2_IMU_CTRL at boot (default {EKF2_IMU_CTRL_DEFAULT}; bit 0 = gyro bias estimation)",
+    )
     return p
 
 
@@ -687,6 +926,8 @@ def settings_from_args(argv: list[str]) -> EmulatorSettings:
         signing_key_hex=args.signing_key,
         heartbeat_hz=args.heartbeat_hz,
         armed_at_s=args.armed_at,
+        autopilot=args.autopilot,
+        ekf2_imu_ctrl=args.ekf2_imu_ctrl,
     )
 
 
