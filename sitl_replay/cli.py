@@ -192,6 +192,19 @@ def _simulate_parser(sub) -> None:
         help="tlog wall-clock time of the first logged sample, Unix s",
     )
     m.add_argument("--mavlink-version", type=int, default=2, choices=(1, 2))
+    m.add_argument(
+        "--autopilot",
+        default="ardupilot",
+        choices=("ardupilot", "px4"),
+        help="whose messages to write: px4 = HEARTBEAT autopilot 12, HIGHRES_IMU only, PARAM_VALUE "
+        "EKF2_IMU_CTRL, gyro minus EKF2's simulated bias estimate while its bit 0 is set",
+    )
+    m.add_argument(
+        "--ekf2-imu-ctrl",
+        type=int,
+        metavar="N",
+        help="with --autopilot px4: the EKF2_IMU_CTRL bitmask (default 7; bit 0 = gyro bias estimation)",
+    )
     c = p.add_argument_group("companion config")
     c.add_argument("--config-out", help="also write a companion config TOML with a landmark")
     c.add_argument("--landmark-distance-m", type=float, default=8000.0)
@@ -480,6 +493,8 @@ def _run_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
         tau_s=args.temperature_tau,
         reference_c=final_c if args.temperature_ref is None else args.temperature_ref,
     )
+    if args.ekf2_imu_ctrl is not None and args.autopilot != "px4":
+        raise ValueError("--ekf2-imu-ctrl is a PX4 parameter: it needs --autopilot px4")
     if not (math.isfinite(args.start_epoch) and 0 <= args.start_epoch < 4e9):
         raise ValueError(f"--start-epoch must be Unix seconds in [0, 4e9), got {args.start_epoch}")
     options = MessageOptions(
@@ -488,6 +503,8 @@ def _run_simulate(args: argparse.Namespace, argv: Sequence[str]) -> int:
         vehicle=args.vehicle,
         start_epoch_usec=round(args.start_epoch * 1e6),
         mavlink_version=args.mavlink_version,
+        autopilot=args.autopilot,
+        **({} if args.ekf2_imu_ctrl is None else {"ekf2_imu_ctrl": args.ekf2_imu_ctrl}),
     )
     command = _recorded_command(argv)
     config_text = None

@@ -2,9 +2,15 @@
 
 IMU messages at the simulation rate, HEARTBEAT 1 Hz, ATTITUDE 10 Hz, GPS_RAW_INT 5 Hz, PARAM_VALUE.
 
+autopilot="px4" writes what a PX4 sends instead (MAVLINK.md "Observed on a real PX4"): HEARTBEAT
+autopilot MAV_AUTOPILOT_PX4, HIGHRES_IMU only, one PARAM_VALUE EKF2_IMU_CTRL (int32 bytewise in
+the float) instead of ArduPilot's gyro calibration parameters, and, while its bit 0 is set,
+HIGHRES_IMU minus EKF2's simulated gyro-bias estimate (sitl_replay.px4, shared with the emulator).
+
 API:
     MessageOptions(message="HIGHRES_IMU", gyro_cal=False, vehicle="copter",
-                   start_epoch_usec=DEFAULT_START_EPOCH_USEC, mavlink_version=2)
+                   start_epoch_usec=DEFAULT_START_EPOCH_USEC, mavlink_version=2,
+                   autopilot="ardupilot", ekf2_imu_ctrl=7)
     to_messages(sim, options) -> list[MessageStream]   columns per message, in send order
     MessageStream(name, log_time_usec, fields, sysid=1, compid=1)   (mirrors wire.frames.Stream)
     log_time_usec(sim, options, time_usec) -> int64     IMU clock -> tlog (wall-clock) time
@@ -29,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from sitl_replay import px4
 from sitl_replay.imu import SimResult
 
 IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
@@ -40,6 +47,7 @@ MAV_STATE_STANDBY = 3
 HEARTBEAT_BASE_MODE = 1 | 16 | 64
 MAV_PARAM_TYPE_INT8 = 2
 MAV_PARAM_TYPE_REAL32 = 9
+AUTOPILOTS = ("ardupilot", "px4")
 GRAVITY_MSS_F32 = np.float32(9.80665)  # ArduPilot AP_Math definitions.h GRAVITY_MSS
 # ArduPilot send_highres_imu: accel + gyro bits, plus baro bits (abs, diff, alt, temperature)
 # when a barometer exists; no compass is simulated so the mag bits stay clear.
@@ -79,8 +87,23 @@ class MessageOptions:
     vehicle: str = "copter"
     start_epoch_usec: int = DEFAULT_START_EPOCH_USEC
     mavlink_version: int = 2
+    autopilot: str = "ardupilot"  # or "px4"
+    ekf2_imu_ctrl: int = px4.EKF2_IMU_CTRL_DEFAULT  # px4 only
 
     def __post_init__(self) -> None:
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be ardupilot or px4, got {self.autopilot!r}")
+        if self.autopilot == "px4":
+            if str(self.message).upper() != "HIGHRES_IMU":
+                raise ValueError(f"a PX4 log carries HIGHRES_IMU only, not {self.message}")
+            if self.gyro_cal:
+                raise ValueError("the boot gyro calibration (INS_GYR_CAL) is ArduPilot's, not PX4's")
+            if not 0 <= self.ekf2_imu_ctrl <= px4.EKF2_IMU_CTRL_MAX:
+                raise ValueError(
+                    f"EKF2_IMU_CTRL must be 0..{px4.EKF2_IMU_CTRL_MAX}, got {self.ekf2_imu_ctrl}"
+                )
+        elif self.ekf2_imu_ctrl != px4.EKF2_IMU_CTRL_DEFAULT:
+            raise ValueError("EKF2_IMU_CTRL is a PX4 parameter: it needs autopilot px4")
         msg = str(self.message).upper()
         if msg not in IMU_MESSAGES:
             raise ValueError(f"unknown IMU message {self.message!r}; choose from {', '.join(IMU_MESSAGES)}")
@@ -97,13 +120,20 @@ class MessageOptions:
             raise ValueError(f"mavlink_version must be 1 or 2, got {self.mavlink_version!r}")
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "message": self.message,
             "gyro_cal": self.gyro_cal,
             "vehicle": self.vehicle,
             "start_epoch_usec": int(self.start_epoch_usec),
             "mavlink_version": self.mavlink_version,
         }
+        if self.autopilot == "px4":  # ArduPilot logs keep their truth byte for byte
+            out.update(
+                autopilot="px4",
+                ekf2_imu_ctrl=self.ekf2_imu_ctrl,
+                gyro_bias_tau_s=px4.PX4_GYRO_BIAS_TAU_S,
+            )
+        return out
 
 
 def to_int16_trunc(x: np.ndarray) -> np.ndarray:
@@ -168,6 +198,11 @@ def imu_readings(sim: SimResult, options: MessageOptions) -> tuple[np.ndarray, n
         # AP_InertialSensor subtracts INS_GYROFFS from every reading; at rest that removes the
         # Earth rate too (MAVLINK.md, "inferred from its code").
         omega = omega - sim.gyro_cal_offsets_rad_s
+    if options.autopilot == "px4" and options.ekf2_imu_ctrl & px4.EKF2_IMU_CTRL_GYRO_BIAS:
+        # PX4's HIGHRES_IMU subtracts EKF2's gyro-bias estimate, which at rest takes the Earth rate
+        # (MAVLINK.md). The estimate runs on the float32 readings, as the emulator's does on a log.
+        omega32 = omega.astype(np.float32).astype(float)
+        omega = omega32 - px4.px4_gyro_bias(sim.time_usec * 1e-6, omega32)
     return omega, sim.f_b_m_s2
 
 
@@ -268,7 +303,11 @@ def _heartbeat_stream(sim: SimResult, options: MessageOptions) -> MessageStream:
     n = t_rel.shape[0]
     fields = {
         "type": np.full(n, VEHICLES[options.vehicle], dtype=np.uint8),
-        "autopilot": np.full(n, MAV_AUTOPILOT_ARDUPILOTMEGA, dtype=np.uint8),
+        "autopilot": np.full(
+            n,
+            px4.MAV_AUTOPILOT_PX4 if options.autopilot == "px4" else MAV_AUTOPILOT_ARDUPILOTMEGA,
+            dtype=np.uint8,
+        ),
         "base_mode": np.full(n, HEARTBEAT_BASE_MODE, dtype=np.uint8),
         "custom_mode": np.zeros(n, dtype=np.uint32),
         "system_status": np.full(n, MAV_STATE_STANDBY, dtype=np.uint8),
@@ -284,6 +323,8 @@ def gyro_cal_params(sim: SimResult, options: MessageOptions) -> list[tuple[str, 
     INS_GYROFFS_X/Y/Z are floats in rad/s (REAL32). Without the calibration the offsets are 0:
     nothing was subtracted from the readings.
     """
+    if options.autopilot == "px4":
+        return []  # PX4 has no such parameters
     offs = sim.gyro_cal_offsets_rad_s if options.gyro_cal else np.zeros(3)
     offs32 = np.asarray(offs, dtype=np.float32)
     return [
@@ -296,6 +337,10 @@ def gyro_cal_params(sim: SimResult, options: MessageOptions) -> list[tuple[str, 
 
 def _param_stream(sim: SimResult, options: MessageOptions) -> MessageStream:
     params = gyro_cal_params(sim, options)
+    if options.autopilot == "px4":
+        # PX4 sends int32 parameters as MAV_PARAM_TYPE_INT32 with the int's bytes in the float.
+        value = px4.int32_as_param_float(options.ekf2_imu_ctrl)
+        params = [(px4.EKF2_IMU_CTRL, value, px4.MAV_PARAM_TYPE_INT32)]
     n = len(params)
     fields = {
         "param_id": np.array([p[0] for p in params], dtype="S16"),

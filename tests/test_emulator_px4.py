@@ -38,9 +38,19 @@ def nav_log(tmp_path_factory) -> Path:
     """A navigation-grade IMU at rest (Earth rate in the gyro), 50 Hz HIGHRES_IMU from 1 s to 71 s
     after boot; ArduPilot's PARAM_VALUEs (INS_GYR_CAL, ...) and GPS_RAW_INT with a 3D fix."""
     out = tmp_path_factory.mktemp("px4") / "nav.tlog"
-    argv = ["simulate", "--out", str(out), "--grade", "navigation", "--message", "HIGHRES_IMU",
-            "--rate", "50", "--duration", "70", "--boot", "1", "--seed", "1"]  # fmt: skip
-    assert cli.main(argv) == 0
+    assert cli.main(["simulate", "--out", str(out), *NAV_ARGS]) == 0
+    return out
+
+
+NAV_ARGS = ("--grade", "navigation", "--message", "HIGHRES_IMU", "--rate", "50", "--duration", "70",
+            "--boot", "1", "--seed", "1")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def px4_nav_log(tmp_path_factory) -> Path:
+    """The same simulated vehicle and seed as nav_log, written as a PX4 would send it."""
+    out = tmp_path_factory.mktemp("px4") / "px4_nav.tlog"
+    assert cli.main(["simulate", "--out", str(out), *NAV_ARGS, "--autopilot", "px4"]) == 0
     return out
 
 
@@ -186,7 +196,7 @@ def gyro_of(msgs: list) -> tuple[np.ndarray, np.ndarray]:
     return np.array([x.time_usec for x in hi]), np.array([[x.xgyro, x.ygyro, x.zgyro] for x in hi])
 
 
-def test_highres_imu_bias_corrected_then_passed_through(nav_log):
+def test_highres_imu_bias_corrected_then_passed_through(nav_log, px4_nav_log):
     recorded = log_gyro(nav_log)
     converged_s = 6 * px4.PX4_GYRO_BIAS_TAU_S  # the test's window starts 6 time constants after boot
 
@@ -208,6 +218,9 @@ def test_highres_imu_bias_corrected_then_passed_through(nav_log):
     assert np.linalg.norm(g[late].mean(axis=0)) < 0.01 * np.linalg.norm(rec.mean(axis=0))
     # Early on the estimate is still small: the first frames are close to the log's.
     assert np.linalg.norm(g[0] - np.array(recorded[int(t[0])])) < 0.2 * np.linalg.norm(rec.mean(axis=0))
+    # `sitl-replay simulate --autopilot px4` of the same vehicle wrote exactly these frames.
+    written = log_gyro(px4_nav_log)
+    assert np.array_equal(g, np.array([written[int(u)] for u in t]))
     # PARAM_SET 6 clears bit 0: answered, and every later frame is the log's gyro exactly.
     i = next(k for k, x in enumerate(after) if x.get_type() == "PARAM_VALUE")
     assert as_int32(after[i].param_value) == 6
@@ -216,12 +229,14 @@ def test_highres_imu_bias_corrected_then_passed_through(nav_log):
     assert np.array_equal(g2, np.array([recorded[int(u)] for u in t2]))
 
 
-def test_highres_imu_unchanged_with_ekf2_imu_ctrl_6(nav_log):
-    recorded = log_gyro(nav_log)
-    before, _ = stream(nav_log, "--ekf2-imu-ctrl", "6", until_s=20.0)
-    t, g = gyro_of(before)
-    assert t.size >= 200
-    assert np.array_equal(g, np.array([recorded[int(u)] for u in t]))  # the log's float32, bit for bit
+def test_highres_imu_passes_through_with_bit0_clear_or_from_a_px4_log(nav_log, px4_nav_log):
+    for path, args in ((nav_log, ("--ekf2-imu-ctrl", "6")), (px4_nav_log, ())):
+        # A PX4's own log is already bias-corrected: replayed as recorded, not corrected twice.
+        recorded = log_gyro(path)
+        before, _ = stream(path, *args, until_s=15.0)
+        t, g = gyro_of(before)
+        assert t.size >= 150
+        assert np.array_equal(g, np.array([recorded[int(u)] for u in t]))  # the log's float32, bit for bit
 
 
 def test_listening_link_answers_only_its_first_peer(imu_log):
@@ -276,6 +291,38 @@ def test_external_position_estimate_ekf2_rules(imu_log, nav_log):
             assert ask(peer, ok, 43003) == m.MAV_RESULT_TEMPORARILY_REJECTED
     finally:
         peer.close()
+
+
+def test_simulate_writes_a_px4_log(nav_log, px4_nav_log, tmp_path):
+    msgs, bad = pymavlink_read(px4_nav_log)
+    assert bad == 0
+    kinds = {x.get_type() for x in msgs}
+    assert "HIGHRES_IMU" in kinds and not kinds & {"SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"}
+    assert {x.autopilot for x in msgs if x.get_type() == "HEARTBEAT"} == {MAV_AUTOPILOT_PX4}
+    (pv,) = [x for x in msgs if x.get_type() == "PARAM_VALUE"]
+    assert (pv.param_id, pv.param_type, as_int32(pv.param_value)) == (
+        "EKF2_IMU_CTRL",
+        MAV_PARAM_TYPE_INT32,
+        7,
+    )
+    # Bit 0 set: the gyro minus the bias estimate, under 1 % of the raw mean once converged.
+    raw, px = log_gyro(nav_log), log_gyro(px4_nav_log)
+    late = [u for u in raw if u * 1e-6 >= 6 * px4.PX4_GYRO_BIAS_TAU_S]
+    assert np.linalg.norm(np.mean([px[u] for u in late], axis=0)) < 0.01 * np.linalg.norm(
+        np.mean([raw[u] for u in late], axis=0)
+    )
+    # Bit 0 clear: the raw gyro, bit for bit; its PARAM_VALUE says 6.
+    out = tmp_path / "px4_6.tlog"
+    assert (
+        cli.main(["simulate", "--out", str(out), *NAV_ARGS, "--autopilot", "px4", "--ekf2-imu-ctrl", "6"])
+        == 0
+    )
+    assert log_gyro(out) == raw
+    (pv,) = [x for x in pymavlink_read(out)[0] if x.get_type() == "PARAM_VALUE"]
+    assert as_int32(pv.param_value) == 6
+    for extra in (["--message", "RAW_IMU"], ["--gyro-cal"], ["--ekf2-imu-ctrl", "8"]):
+        assert cli.main(["simulate", "--out", str(out), "--autopilot", "px4", *extra]) == 2
+    assert cli.main(["simulate", "--out", str(out), "--ekf2-imu-ctrl", "6"]) == 2
 
 
 def test_px4_options_are_checked_in_one_line(tmp_path, capsys):
