@@ -636,7 +636,7 @@ class AutopilotEmulator:
         self.counters["answered"] += 1
 
     def handle(self, msg: Any) -> None:
-        """One decoded message from the link: record it, then answer what ArduPilot answers."""
+        """One decoded message from the link: record it, then answer what ArduPilot (PX4) answers."""
         kind = msg.get_type()
         if kind == "BAD_DATA":
             return
@@ -748,7 +748,7 @@ class AutopilotEmulator:
         if self._sign_replay and (frame.sysid, frame.compid) == (self.identity.sysid, self.identity.compid):
             # A signing autopilot signs everything: re-pack the recorded frame with a signature.
             try:
-                self._send(corrected or self._plain.decode(bytearray(frame.raw)))
+                self._send(corrected if corrected is not None else self._plain.decode(bytearray(frame.raw)))
             except mavlink2.MAVError:
                 return
         elif corrected is not None:
