@@ -32,6 +32,11 @@ EKF2_IMU_CTRL_MAX = 7  # the bitmask's three defined bits
 # Earth rate for gyro bias before an origin exists). With 10 s the residual of a constant rate is
 # exp(-60/10) = 0.25 % after a minute at rest, well under 1 %.
 PX4_GYRO_BIAS_TAU_S = 10.0
+# A reading this far from the estimate on an axis is rotation, not bias: the estimate does not
+# learn from it (an EKF attributes a turn to the attitude it integrates, and EKF2's gyro bias
+# moves slowly, by its process noise). 0.01 rad/s is 137x the Earth rate, far below a taxi turn;
+# without this gate a 0.3 rad/s turn before the rest became "bias" and the rest read as a turn.
+PX4_GYRO_BIAS_GATE_RAD_S = 0.01
 
 
 def int32_as_param_float(value: int) -> float:
@@ -47,7 +52,8 @@ def param_float_as_int32(value: float) -> int:
 
 class GyroBiasLowPass:
     """Per-axis gyro-bias estimate: 0 at the IMU clock's zero (boot), then a first-order low-pass
-    of the gyro readings with time constant tau_s on the readings' own clock.
+    of the gyro readings with time constant tau_s on the readings' own clock, learning only from
+    readings within PX4_GYRO_BIAS_GATE_RAD_S of the estimate on every axis (rest, not rotation).
 
     The interval from boot (or from the previous reading) to a reading is taken as if the gyro
     had read that value throughout (the vehicle rests while it boots). A clock that goes back is
@@ -68,10 +74,12 @@ class GyroBiasLowPass:
             self._t_s = 0.0
         gain = -math.expm1(-(t_s - self._t_s) / self.tau_s)
         self._t_s = t_s
-        for i in range(3):
-            g = float(gyro[i])
-            if math.isfinite(g):
-                self.bias[i] += gain * (g - self.bias[i])
+        g = [float(gyro[i]) for i in range(3)]
+        gate = PX4_GYRO_BIAS_GATE_RAD_S
+        if all(abs(x - b) <= gate for x, b in zip(g, self.bias, strict=True) if math.isfinite(x)):
+            for i in range(3):
+                if math.isfinite(g[i]):  # a missing axis learns nothing
+                    self.bias[i] += gain * (g[i] - self.bias[i])
         return self.bias[0], self.bias[1], self.bias[2]
 
 

@@ -349,8 +349,12 @@ def test_param_encoding_and_bias_filter():
     assert px4.int32_as_param_float(7) == 7 * 2.0**-149
     assert px4.param_float_as_int32(px4.int32_as_param_float(-5)) == -5
     est = px4.GyroBiasLowPass(tau_s=10.0)
-    b = est.update(10.0, (1.0, -2.0, float("nan")))  # boot to 10 s at 1 rad/s: 1 - e^-1
-    assert b[0] == pytest.approx(1 - math.exp(-1)) and b[1] == pytest.approx(-2 * (1 - math.exp(-1)))
+    w = 1e-3  # rad/s: within the gate (PX4_GYRO_BIAS_GATE_RAD_S)
+    b = est.update(10.0, (w, -2 * w, float("nan")))  # boot to 10 s at w: w (1 - e^-1)
+    k = 1 - math.exp(-1)
+    assert b[0] == pytest.approx(w * k) and b[1] == pytest.approx(-2 * w * k)
     assert b[2] == 0.0
-    assert est.update(70.0, (1.0, -2.0, 0.0))[0] == pytest.approx(1.0, abs=1e-2 * math.exp(-1))
+    assert est.update(70.0, (w, -2 * w, 0.0))[0] == pytest.approx(w, abs=1e-2 * w * math.exp(-1))
+    turning = est.update(80.0, (w, -2 * w, 0.3))  # a 0.3 rad/s turn is rotation, not bias
+    assert turning[2] == pytest.approx(0.0, abs=1e-9) and turning[0] == pytest.approx(w, rel=1e-2)
     assert est.update(1.0, (0.0, 0.0, 0.0)) == (0.0, 0.0, 0.0)  # the clock went back: a reboot
