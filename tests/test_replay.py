@@ -154,6 +154,25 @@ def test_gyro_calibration_at_boot_is_detected_and_undone(tmp_path):
     assert abs(north) > 1000 or removed.sigma_north_m > 1e5  # garbage, and it says so
 
 
+def test_px4_logs_bias_subtraction_is_read_from_the_log_and_said_in_px4_terms(tmp_path):
+    """A PX4 log (HEARTBEAT autopilot 12, EKF2_IMU_CTRL bytewise): with bit 0 set HIGHRES_IMU has
+    EKF2's bias estimate, the Earth rate, subtracted: invalid, with PX4's cure; cleared: valid."""
+    args = ("--grade", "navigation", "--message", "HIGHRES_IMU", "--duration", "300", "--seed", "4",
+            "--rate", "20", "--taxi", "0", "--boot", "120", "--drive-off", "5", "--lat", "48.45",
+            "--heading", "37", "--autopilot", "px4")  # fmt: skip
+    on_path, cfg_path, truth = simulate(tmp_path, "on", *args, "--ekf2-imu-ctrl", "7")
+    off_path, _, _ = simulate(tmp_path, "off", *args, "--ekf2-imu-ctrl", "6")
+    on = replay(on_path, cfg_path)
+    note = next(iter(on.summary["imu_streams"].values()))["gyro_calibration"]
+    assert "EKF2_IMU_CTRL=7" in note
+    assert on.fixes and not on.fixes[-1].valid
+    assert "clear bit 0 of EKF2_IMU_CTRL" in on.fixes[-1].reason and "INS_GYR_CAL" not in on.fixes[-1].reason
+    off = replay(off_path, cfg_path).fixes[-1]
+    north, _, dh = truth_errors(off, truth)
+    assert "EKF2" not in off.reason and "Earth rate" not in off.reason, off.reason  # (only its sigma)
+    assert abs(north) < 4 * off.sigma_north_m and abs(dh) < 4 * off.sigma_heading_deg
+
+
 def test_bundled_sample_against_its_truth():
     result = replay_log(SAMPLE, load_config(ROOT / "configs" / "sample.toml"))
     truth = json.loads(SAMPLE.with_suffix(".truth.json").read_text())
