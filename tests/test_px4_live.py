@@ -11,8 +11,10 @@ reason, never the ArduPilot one, and nothing injected.
 
 from __future__ import annotations
 
+import struct
+
 import pytest
-from helpers_live import live_config, phase, run_live, simulate_rest
+from helpers_live import live_config, phase, run_live, simulate_rest, tlog_frames
 from helpers_net import read_record
 
 from companion.pipeline import FixUpdate
@@ -108,3 +110,25 @@ def test_px4_with_ekf2_gyro_bias_estimation_gives_the_px4_reason_and_injects_not
     assert "EKF2_IMU_CTRL" in reason and "INS_GYR_CAL" not in reason, reason
     sent = [o for o in _outcomes(events) if o[1] in ("sent", "confirmed", "accepted")]
     assert not sent, sent
+
+
+def test_px4_takes_the_external_position_estimate_without_gnss(sim, tmp_path):
+    """GNSS-denied (the log's GPS_RAW_INT removed): PX4's EKF2 resets its position to the estimate
+    on the ground without GPS (PX4-Autopilot src/modules/ekf2/EKF2.cpp, emulated)."""
+    d, _, base = sim
+    denied = tmp_path / "denied.tlog"
+    with open(denied, "wb") as f:
+        for stamp, raw in tlog_frames(d / "rest.tlog"):
+            msg_id = raw[7] | raw[8] << 8 | raw[9] << 16 if raw[0] == 0xFD else raw[5]
+            if msg_id != 24:  # GPS_RAW_INT
+                f.write(struct.pack(">Q", stamp) + raw)
+
+    def make_config(port: int):
+        return live_config(base, port, inject={"mode": "external_position"})
+
+    events, rc = run_live(denied, make_config, "--autopilot", "px4", "--ekf2-imu-ctrl", "6", speed=10.0)
+    assert rc == 0
+    got = [(e.outcome, e.reason) for e in events
+           if isinstance(e, InjectEvent) and e.action == "external_position"]  # fmt: skip
+    assert ("accepted", "MAV_CMD_EXTERNAL_POSITION_ESTIMATE ACCEPTED") in got, got
+    assert not any(o == "retry" and "FRAME" in r for o, r in got)  # sent in GLOBAL_INT from the start
