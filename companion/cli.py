@@ -30,11 +30,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("replay", help="replay a telemetry log (tlog) and print its fixes")
-    r.add_argument("log", help="the .tlog file")
+    r = sub.add_parser("replay", help="replay telemetry logs (tlog) and print their fixes")
+    r.add_argument("log", nargs="+", help="the .tlog file; several, directories (every *.tlog below) or "
+                   "globs give one row per log")
     r.add_argument("--config", help="TOML configuration (default: built-in defaults)")
     r.add_argument("--json", action="store_true", help="JSON lines: one fix per segment, then a summary")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--jobs", type=int, default=None, help="worker processes for several logs "
+                   "(default: the number of cores)")
+    r.add_argument("--csv", help="several logs: also write the table (a row per log) to this CSV file")
 
     run = sub.add_parser("run", help="run the live service on a MAVLink link until SIGINT/SIGTERM")
     run.add_argument("--config", required=True, help="TOML configuration")
@@ -53,10 +57,22 @@ def _replay(args) -> int:
     from companion.wire.reader import TlogError
 
     cfg = load_config(args.config)
+    if len(args.log) > 1 or args.csv or args.jobs is not None:
+        from companion.batch import BatchError, main_batch
+
+        if args.jobs is not None and args.jobs < 1:
+            print("companion: --jobs must be >= 1", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            return main_batch(args, cfg)
+        except BatchError as exc:
+            print(f"companion: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    log = args.log[0]
     try:
-        result = replay_log(args.log, cfg, progress=None if args.no_progress else sys.stderr)
+        result = replay_log(log, cfg, progress=None if args.no_progress else sys.stderr)
     except TlogError as exc:
-        print(f"companion: {args.log}: {exc}", file=sys.stderr)
+        print(f"companion: {log}: {exc}", file=sys.stderr)
         return EXIT_UNREADABLE
     if args.json:
         for fix in result.fixes:
