@@ -10,6 +10,7 @@ import dataclasses
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -20,7 +21,7 @@ from companion.altitude import BaroLog, uses_barometer, with_altitude
 from companion.config import Config, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
-from companion.pipeline import FixUpdate, sorted_median
+from companion.pipeline import FixUpdate, ImuBatch, sorted_median
 from companion.runner import StreamPipelines
 from companion.wire.heartbeat import armed_positions
 from companion.wire.reader import Counters, read_tlog_ahead
@@ -184,12 +185,19 @@ class _Progress:
             self.stream.write("\n")
 
 
-def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None) -> ReplayResult:
-    """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all."""
-    # Replay reports each segment's final fix: refined fixes while at rest are for the live service.
+def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
+               observer: Callable[[StreamKey, int, ImuBatch | None, list[Any]], None] | None = None,
+               update_interval_s: float = math.inf) -> ReplayResult:
+    """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all.
+
+    observer(key, epoch, batch, events), if given, sees every IMU batch of every stream as it goes
+    into its pipeline and the events it caused (batch None: the events of closing a boot's or the
+    log's pipelines); update_interval_s
+    (IMU seconds) gives it interim fixes too. The result holds each segment's final fix only.
+    """
     settings = pipeline_settings(cfg)
-    settings = dataclasses.replace(settings, estimate=dataclasses.replace(settings.estimate,
-                                                                          update_interval_s=math.inf))
+    settings = dataclasses.replace(settings, estimate=dataclasses.replace(
+        settings.estimate, update_interval_s=update_interval_s))
     ingest = ImuIngest(system_id=cfg.imu.system_id, add_back_offsets=cfg.imu.add_back_gyro_offsets)
     pipelines = StreamPipelines(settings)
     finals: dict[StreamKey, list[tuple[int, Fix]]] = {}  # (clock epoch, fix)
@@ -212,7 +220,11 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
             fed = pipelines.feed(key, epoch, batch)
             if fed.rebooted:
                 take(key, fed.closed_epoch, fed.closed_events)
+                if observer is not None:
+                    observer(key, fed.closed_epoch, None, fed.closed_events)
             take(key, epoch, fed.events)
+            if observer is not None:
+                observer(key, epoch, batch, fed.events)
 
     for batch in read_tlog_ahead(path, names=WANTED):
         counters.add(batch.counters)
@@ -229,6 +241,8 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None)
     run(ingest.finish())
     for key, (epoch, events) in pipelines.finish().items():
         take(key, epoch, events)
+        if observer is not None:
+            observer(key, epoch, None, events)
     bar.close()
 
     chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
