@@ -47,9 +47,19 @@ class LandmarkConfig:
     lat_deg: float = spec(lo=-90.0, hi=90.0)
     lon_deg: float = spec(lo=-180.0, hi=360.0)
     bearing_deg: float = spec(lo=-360.0, hi=360.0, doc="clockwise from the vehicle's heading")
-    sigma_bearing_deg: float = spec(lo=0.0, hi=180.0)
+    sigma_bearing_deg: float = spec(lo=1e-6, hi=180.0, doc="1-sigma of the sighting (> 0: its weight)")
     alt_m: float | None = spec(None, lo=-500.0, hi=9000.0)
     max_range_m: float = spec(DEFAULT_MAX_RANGE_M, lo=100.0, hi=2e6, doc="visual range: not farther")
+    range_m: float | None = spec(None, lo=1.0, hi=2e6, doc="laser (slant) range to the landmark's point")
+    sigma_range_m: float | None = spec(None, lo=0.001, hi=1e5, doc="1-sigma of range_m (never alone)")
+
+    def __post_init__(self) -> None:
+        if (self.range_m is None) != (self.sigma_range_m is None):
+            given, missing = ("range_m", "sigma_range_m") if self.sigma_range_m is None else (
+                "sigma_range_m", "range_m")
+            raise ValueError(f"{given} without {missing}: a range needs its 1-sigma (give both or neither)")
+        if self.range_m is not None and self.range_m > self.max_range_m:
+            raise ValueError(f"range_m {self.range_m:g} is beyond max_range_m {self.max_range_m:g}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -256,7 +266,7 @@ def pipeline_settings(cfg: Config) -> PipelineSettings:
     """The pipeline's settings from a config: the landmarks in radians, the sections as they are."""
     landmarks = tuple(
         Landmark(lm.name, math.radians(lm.lat_deg), math.radians(lm.lon_deg), math.radians(lm.bearing_deg),
-                 math.radians(lm.sigma_bearing_deg), lm.max_range_m)
+                 math.radians(lm.sigma_bearing_deg), lm.max_range_m, lm.alt_m, lm.range_m, lm.sigma_range_m)
         for lm in cfg.landmark
     )
     return PipelineSettings(

@@ -19,7 +19,7 @@ from companion.nav.constants import (
     STANDARD_GRAVITY_M_S2,
     WGS84_A_M,
 )
-from companion.nav.solution import FixSolution, solve_fix
+from companion.nav.fusion import FusedFix, rest_time_to_sigma_s, solve_fused
 from companion.segment import SegmentSummary
 from companion.settings import PipelineSettings
 
@@ -104,8 +104,11 @@ def _metres(x: float) -> str:
 
 
 def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts,
-                    cov_w: np.ndarray) -> list[str]:
+                    cov_w: np.ndarray) -> tuple[list[str], bool]:
+    """The sensor's reasons against a fix, and whether every one of them is cured by a longer rest
+    (only the gyro noise is: a bias, a resolution or a removed Earth rate stays)."""
     reasons = []
+    noise_only = 0  # how many of them a longer rest cures
     msg = stream.imu_message or "IMU"
     lsb = stream.gyro_lsb_rad_s
     resolves = True
@@ -133,6 +136,7 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
     sigma = _gyro_sigma(cov_w)
     if resolves and not sigma < LINEAR_LIMIT * min(norm, EARTH_RATE_RAD_S):
         ratio = sigma / max(min(norm, EARTH_RATE_RAD_S), 1e-300)
+        noise_only += 1
         reasons.append(f"gyro 1-sigma {sigma / DEG_PER_H_TO_RAD_S:.3g} deg/h is {ratio:.2g}x the "
                        "Earth-rate signal: latitude and heading unknown")
     if resolves:
@@ -148,7 +152,7 @@ def _sensor_reasons(summary: SegmentSummary, settings: PipelineSettings, stream:
         elif norm > EARTH_RATE_RAD_S + tol:
             reasons.append(f"gyro reads {ratio:.2g}x the Earth rate at rest: a bias beyond "
                            f"gyro_bias_deg_h {b_deg_h:.3g}, or the vehicle was turning")
-    return reasons
+    return reasons, noise_only == len(reasons)
 
 
 def rest_long_enough(duration_s: float, min_rest_s: float) -> bool:
@@ -178,26 +182,59 @@ def _opt(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def _bias_floor(cov: np.ndarray, data: np.ndarray) -> np.ndarray:
+    """What a longer rest does not average down: the configured bias and the truncation."""
+    return cov - data
+
+
+def _time_to_valid_s(fused: FusedFix, summary: SegmentSummary, cov_w: np.ndarray, cov_f: np.ndarray,
+                     settings: PipelineSettings) -> float | None:
+    """IMU seconds still needed at rest for the horizontal 1-sigma to meet max_sigma_m (the batch-
+    means part of the covariance falls as 1/T, the bias floor stays) and for the rest to last
+    min_rest_s; None when the floor alone never gets there."""
+    norm = float(np.linalg.norm(summary.omega_b_rad_s))
+    t_sigma = rest_time_to_sigma_s(
+        fused.linearization, summary.cov_omega_rad2_s2, summary.cov_f_m2_s4,
+        _bias_floor(cov_w, summary.cov_omega_rad2_s2), _bias_floor(cov_f, summary.cov_f_m2_s4),
+        summary.duration_s, settings.max_sigma_m,
+        max_gyro_sigma_rad_s=LINEAR_LIMIT * min(norm, EARTH_RATE_RAD_S))
+    if t_sigma is None:
+        return None
+    return max(t_sigma, settings.estimate.min_rest_s - summary.duration_s, 0.0)
+
+
 def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts) -> Fix:
-    """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ')."""
+    """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ').
+
+    The position is one least-squares fix from the gyrocompass and every configured landmark's
+    bearing and range (companion.nav.fusion); ``time_to_valid_s`` says how much longer to wait."""
     cov_w, cov_f = measurement_covariances(summary, settings, stream)
-    reasons = _sensor_reasons(summary, settings, stream, cov_w)
+    reasons, waiting_helps = _sensor_reasons(summary, settings, stream, cov_w)
     if not rest_long_enough(summary.duration_s, settings.estimate.min_rest_s):
         reasons.append(f"rest of {summary.duration_s:.1f} s is shorter than min_rest_s "
                        f"{settings.estimate.min_rest_s:g} s")
-    sol: FixSolution | None = None
+    fused: FusedFix | None = None
     try:
-        sol = solve_fix(summary.omega_b_rad_s, summary.f_b_m_s2, cov_w, cov_f, settings.landmarks,
-                        lat_method=settings.estimate.lat_method, lon_method=settings.estimate.lon_method)
+        fused = solve_fused(summary.omega_b_rad_s, summary.f_b_m_s2, cov_w, cov_f, settings.landmarks,
+                            lat_method=settings.estimate.lat_method, lon_method=settings.estimate.lon_method,
+                            vehicle_alt_m=settings.alt_m)
     except ValueError as exc:
         reasons.append(f"no fix: {exc}")
+        waiting_helps = False
+    sol = fused.solution if fused is not None else None
     # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
     unknown = not _linear_ok(summary.omega_b_rad_s, cov_w)
-    if sol is not None:
+    time_to_valid: float | None = None
+    if fused is not None and sol is not None:
         if not settings.landmarks:
             reasons.append("no landmark configured: longitude unknown")
+            waiting_helps = False
         elif sol.landmark is None:
             reasons.extend(sol.problems or ("no landmark gave a longitude",))
+            waiting_helps = False
+        if fused.conflicts:
+            reasons.extend(fused.conflicts)
+            waiting_helps = False
         limit = f"max_sigma_m {settings.max_sigma_m:g} m"
         lower_bound = sol.ellipse is None  # no longitude: latitude alone bounds it from below
         horizontal = sol.sigma_north_m if lower_bound else sol.ellipse.major_m
@@ -208,6 +245,17 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
             what = (f"at least {_metres(horizontal)} (latitude alone)" if lower_bound
                     else _metres(horizontal))
             reasons.append(f"horizontal 1-sigma {what} exceeds {limit}")
+        if waiting_helps:
+            time_to_valid = _time_to_valid_s(fused, summary, cov_w, cov_f, settings)
+            if time_to_valid is None:
+                floor = fused.linearization.horizontal_sigma_m(
+                    _bias_floor(cov_w, summary.cov_omega_rad2_s2), _bias_floor(cov_f, summary.cov_f_m2_s4))
+                b_g = gyro_bias_rad_s(settings) / DEG_PER_H_TO_RAD_S
+                b_a = accel_bias_m_s2(settings) / STANDARD_GRAVITY_M_S2 * 1e3
+                reasons.append(f"a longer rest cannot make it valid: the residual bias alone (gyro "
+                               f"{b_g:.3g} deg/h, accelerometer {b_a:.3g} mg) keeps the horizontal "
+                               f"1-sigma at {_metres(floor)}")
+    used_lon = fused.method if fused is not None and fused.landmarks_used else settings.estimate.lon_method
     deg = math.degrees
     common = dict(
         alt_m=settings.alt_m,
@@ -215,10 +263,14 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         t_end_s=summary.t_end_s,
         samples=summary.samples,
         imu_message=stream.imu_message,
-        method=f"{settings.estimate.lat_method}+{settings.estimate.lon_method}",
+        method=f"{settings.estimate.lat_method}+{used_lon}",
         valid=not reasons,
         reason="; ".join(reasons),
         sensor_verdict=sensor_verdict(settings, stream),
+        landmarks_used=list(fused.landmarks_used) if fused is not None else [],
+        alignment="one-position",
+        time_to_valid_s=time_to_valid,
+        notes="; ".join(sol.problems) if sol is not None and sol.landmark is not None else "",
     )
     if sol is None:
         nan = math.nan

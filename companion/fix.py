@@ -46,6 +46,15 @@ class Fix:
     restored: bool = False
     sigma_alt_m: float | None = None  # 1-sigma of alt_m
     alt_source: str | None = None  # "config" ([vehicle] alt_m), "barometer" (ISA), None: no altitude
+    # Landmarks that entered the least-squares fix, most informative first (``landmark`` is the
+    # first of them); None in a record from before the fusion. A list, not a tuple: it is what JSON
+    # gives back, and the state file's type check takes the annotation as it is.
+    landmarks_used: list | None = None
+    alignment: str = "one-position"  # "one-position" or "two-position"
+    # IMU seconds still needed at rest until the horizontal 1-sigma meets max_sigma_m and the rest
+    # lasts min_rest_s: 0 when met, None when waiting cannot make the fix valid (reason says why)
+    time_to_valid_s: float | None = None
+    notes: str = ""  # what the fix left out or could not test, in words (does not make it invalid)
 
     @property
     def sigma_horizontal_m(self) -> float:
@@ -61,7 +70,8 @@ class Fix:
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"type": "fix"}
         for f in dataclasses.fields(self):
-            d[f.name] = _json_number(getattr(self, f.name))
+            v = getattr(self, f.name)
+            d[f.name] = list(v) if isinstance(v, tuple) else _json_number(v)
         return d
 
     def to_json(self) -> str:
@@ -74,6 +84,11 @@ class Fix:
         for f in dataclasses.fields(cls):
             if f.name in kwargs and kwargs[f.name] is None and f.type in ("float",):
                 kwargs[f.name] = math.nan
+        used = kwargs.get("landmarks_used")
+        if used is not None:
+            if not isinstance(used, list | tuple) or not all(isinstance(x, str) for x in used):
+                raise ValueError(f"landmarks_used must be a list of names, got {str(used)[:40]!r}")
+            kwargs["landmarks_used"] = list(used)
         return cls(**kwargs)
 
 

@@ -1,7 +1,8 @@
 """Pure navigation math: numpy in, numbers out (radians, SI). Imports neither pymavlink nor zenoh.
 
 The names DESIGN.md promises: latitude, gyrocompass, rhumb_longitude (paper eq. 7),
-rhumb_longitude_approx (eq. 8), longitude_error (eq. 11), geodesic_longitude (line of sight).
+rhumb_longitude_approx (eq. 8), longitude_error (eq. 11), geodesic_longitude (line of sight);
+solve_fused: one least-squares fix from the gyrocompass and every landmark's bearing and range.
 """
 
 from companion.nav.alignment import (
@@ -21,6 +22,14 @@ from companion.nav.constants import (
     normal_gravity_m_s2,
     radii_of_curvature_m,
     specific_force_ned_m_s2,
+)
+from companion.nav.fusion import (
+    FusedFix,
+    Linearization,
+    Residual,
+    horizontal_distance_m,
+    rest_time_to_sigma_s,
+    solve_fused,
 )
 from companion.nav.longitude import (
     LONGITUDE_METHODS,
@@ -57,9 +66,12 @@ __all__ = [
     "Attitude",
     "Ellipse",
     "FixSolution",
+    "FusedFix",
     "IllConditionedError",
     "Landmark",
+    "Linearization",
     "LongitudeSolution",
+    "Residual",
     "attitude_jacobian",
     "body_to_ned_dcm",
     "dcm_body_to_ned",
@@ -67,6 +79,7 @@ __all__ = [
     "euler_from_dcm",
     "geodesic_longitude",
     "gyrocompass",
+    "horizontal_distance_m",
     "horizontal_metres",
     "isometric_latitude",
     "latitude",
@@ -74,11 +87,13 @@ __all__ = [
     "longitude_error",
     "normal_gravity_m_s2",
     "radii_of_curvature_m",
+    "rest_time_to_sigma_s",
     "rhumb_longitude",
     "rhumb_longitude_approx",
     "rhumb_longitude_ellipsoid",
     "rhumb_longitude_mean",
     "solve_fix",
+    "solve_fused",
     "solve_longitude",
     "specific_force_ned_m_s2",
 ]

@@ -35,6 +35,9 @@ class Landmark(NamedTuple):
     bearing_rad: float
     sigma_bearing_rad: float
     max_range_m: float = DEFAULT_MAX_RANGE_M  # it cannot be farther (visual range)
+    alt_m: float | None = None  # its height AMSL (m): with a range, for the horizontal distance
+    range_m: float | None = None  # laser (slant) range to the landmark's point, m (fusion only)
+    sigma_range_m: float | None = None  # its 1-sigma, m (with range_m, never alone)
 
 
 class Ellipse(NamedTuple):
