@@ -16,6 +16,7 @@ from companion.config import (
 )
 from companion.settings import DetectorSettings, EstimateSettings
 
+LM = {"name": "mast", "lat_deg": 50.0, "lon_deg": 30.0, "bearing_deg": 12.5, "sigma_bearing_deg": 0.01}
 CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.toml"))
 
 
@@ -67,6 +68,17 @@ def test_default_toml_documents_every_key_with_the_real_default():
         ({"landmark": [{"name": "m", "lat_deg": 95.0, "lon_deg": 1.0, "bearing_deg": 0.0,
                         "sigma_bearing_deg": 0.1}]}, r"landmark\[0\].lat_deg: 95.0 is outside"),
         ({"landmark": {"name": "m"}}, "landmark: expected \\[\\[landmark\\]\\] tables"),
+        ({"landmark": [{**LM, "range_m": 3520.0}]},
+         r"landmark\[0\]: range_m without sigma_range_m: a range needs its 1-sigma \(give both or neither\)"),
+        ({"landmark": [{**LM, "sigma_range_m": 2.0}]}, r"landmark\[0\]: sigma_range_m without range_m"),
+        ({"landmark": [{**LM, "range_m": 0.0, "sigma_range_m": 2.0}]},
+         r"landmark\[0\].range_m: 0.0 is outside"),
+        ({"landmark": [{**LM, "range_m": 3520.0, "sigma_range_m": 0.0}]},
+         r"landmark\[0\].sigma_range_m: 0.0 is outside"),
+        ({"landmark": [{**LM, "range_m": 3520.0, "sigma_range_m": 2.0, "max_range_m": 3000.0}]},
+         r"landmark\[0\]: range_m 3520 is beyond max_range_m 3000"),
+        ({"landmark": [{**LM, "sigma_bearing_deg": 0.0}]},
+         r"landmark\[0\].sigma_bearing_deg: 0.0 is outside"),
         ({"gnss": {}}, "gnss: unknown section"),
         ({"\n": None}, r"'\\n': unknown section"),  # found by tests/test_fuzz.py: one line
         ({"imu": {"a b": 1}}, r"imu.'a b': unknown key"),
@@ -133,3 +145,12 @@ def test_every_setting_reaches_the_pipeline_under_its_own_name():
         settings = pipeline_settings(parse_config({section: values}))
         for name, value in values.items():
             assert getattr(getattr(settings, section), name) == pytest.approx(value), f"{section}.{name}"
+
+
+def test_a_ranged_landmark_reaches_the_pipeline_with_both_altitudes():
+    ranged = {**LM, "alt_m": 180.0, "range_m": 3520.0, "sigma_range_m": 2.0}
+    cfg = parse_config({"landmark": [ranged, LM | {"name": "b"}], "vehicle": {"alt_m": 150.0}})
+    ranged, bare = pipeline_settings(cfg).landmarks
+    assert (ranged.alt_m, ranged.range_m, ranged.sigma_range_m) == (180.0, 3520.0, 2.0)
+    assert (bare.alt_m, bare.range_m, bare.sigma_range_m) == (None, None, None)
+    assert pipeline_settings(cfg).alt_m == 150.0

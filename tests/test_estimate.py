@@ -1,5 +1,6 @@
 """Segment -> Fix: honest covariance, errors within the reported sigmas, and every validity rule."""
 
+import dataclasses
 import json
 import math
 
@@ -368,3 +369,88 @@ def test_sensor_verdicts():
     assert verdict(0.003) == "navigation grade: latitude and heading"
     assert verdict(0.25) == "tactical: heading only"
     assert verdict(8.0) == verdict(None) == verdict(0.003, lsb=1e-3) == "cannot find north"
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_laser_range_makes_the_10_km_one_landmark_fix_metres(seed):
+    """Issue 12's measurement: navigation grade at 49.84 N, one landmark 3.5 km away at azimuth 75
+    deg. Alone its honest fix is ~10 km 1-sigma (the latitude error slides along the line, x tan A)
+    or none at all (seed 3: the latitude error puts the parallel beyond the landmark); with a 2 m
+    range it is a few metres, valid, and right."""
+    g = grade("navigation")
+    summary, truth, _ = simulated_segment(g, seed, lat_deg=49.84)
+    lm = landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"], azimuth_deg=75.0,
+                  distance_m=3500.0)
+    bare = estimate_fix(summary, PipelineSettings(landmarks=(lm,), alt_m=150.0, **configured(g)), HIGHRES)
+    assert not bare.valid and bare.time_to_valid_s is None
+    if seed == 4:
+        assert bare.ellipse_major_m == pytest.approx(10.3e3, rel=0.05)
+        assert "a longer rest cannot make it valid: the residual bias alone" in bare.reason
+    else:
+        assert bare.lon_deg is None and "the latitude and the sighting disagree" in bare.reason
+    ranged = lm._replace(alt_m=150.0, range_m=3500.0 + 1.1, sigma_range_m=2.0)
+    cfg = PipelineSettings(landmarks=(ranged,), alt_m=150.0, **configured(g))
+    fix = estimate_fix(summary, cfg, HIGHRES)
+    assert fix.valid, fix.reason
+    assert fix.ellipse_major_m < 20.0 and fix.landmarks_used == ["mast"] and fix.landmark == "mast"
+    assert fix.time_to_valid_s == 0.0 and fix.alignment == "one-position" and fix.notes == ""
+    g_err = Geodesic.WGS84.Inverse(truth["lat_deg"], truth["lon_deg"], fix.lat_deg, fix.lon_deg)
+    assert g_err["s12"] < 4 * fix.ellipse_major_m
+
+
+def test_time_to_valid_predicts_the_rest_that_meets_max_sigma():
+    """From 60 s of navigation-grade data: how much longer. A second, independent rest of that total
+    length then gives a horizontal 1-sigma at max_sigma_m (within the scatter of a 60 s noise
+    estimate)."""
+    g = grade("navigation")
+    summary, truth, _ = simulated_segment(g, 5, duration_s=60.0)
+    cfg = PipelineSettings(landmarks=(landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"]),),
+                           alt_m=150.0, max_sigma_m=2500.0, **configured(g))
+    fix = estimate_fix(summary, cfg, HIGHRES)
+    assert not fix.valid and fix.reason.startswith("horizontal 1-sigma")
+    assert 200.0 < fix.time_to_valid_s < 3000.0
+    later, _, _ = simulated_segment(g, 6, duration_s=summary.duration_s + fix.time_to_valid_s + 2.0)
+    after = estimate_fix(later, cfg, HIGHRES)
+    assert after.ellipse_major_m == pytest.approx(2500.0, rel=0.15)
+    # a rest still short of min_rest_s waits at least for that
+    short = estimate_fix(summary, dataclasses.replace(cfg, max_sigma_m=1e5,
+                                                      estimate=EstimateSettings(min_rest_s=100.0)), HIGHRES)
+    assert short.time_to_valid_s == pytest.approx(100.0 - summary.duration_s)
+    # a sensor fault no rest can cure: null
+    bad = estimate_fix(summary, dataclasses.replace(cfg, landmarks=()), HIGHRES)
+    assert bad.time_to_valid_s is None and "no landmark configured" in bad.reason
+
+
+def test_several_landmarks_fuse_and_a_wrong_one_is_named_in_the_notes():
+    s = closed_form(lat_deg=45.0)
+    lms = [landmark(45.0, 30.0, 37.0, azimuth_deg=az, distance_m=4000.0)._replace(name=n)
+           for n, az in (("a", 10.0), ("b", 80.0), ("c", 160.0), ("d", 230.0), ("e", 300.0))]
+    lms[3] = lms[3]._replace(bearing_rad=lms[3].bearing_rad + math.radians(0.4))
+    cfg = PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=tuple(lms), alt_m=100.0)
+    fix = estimate_fix(s, cfg, HIGHRES)
+    assert fix.valid, fix.reason
+    assert sorted(fix.landmarks_used) == ["a", "b", "c", "e"] and fix.landmark == fix.landmarks_used[0]
+    assert fix.notes.startswith("landmark 'd' left out: its bearing disagrees with the rest by")
+    assert fix.ellipse_major_m < 2.0 and fix.method == "atan2+geodesic"
+    assert fix.lat_deg == pytest.approx(45.0, abs=1e-6) and fix.lon_deg == pytest.approx(30.0, abs=1e-6)
+
+
+def test_the_new_fix_keys_survive_json_and_the_state_file_check():
+    from companion.service.statefile import check_fix_fields
+
+    s = closed_form(lat_deg=45.0)
+    lm = landmark(45.0, 30.0, 37.0)._replace(range_m=20e3, sigma_range_m=2.0)
+    fix = estimate_fix(s, PipelineSettings(gyro_bias_deg_h=0.003, accel_bias_mg=0.025, landmarks=(lm,),
+                                           alt_m=100.0), HIGHRES)
+    d = json.loads(fix.to_json())
+    assert d["landmarks_used"] == ["mast"] and d["alignment"] == "one-position"
+    assert d["time_to_valid_s"] == 0.0 and d["notes"] == ""
+    check_fix_fields(d)
+    assert Fix.from_dict(d) == fix
+    never = dataclasses.replace(fix, time_to_valid_s=None, valid=True)
+    check_fix_fields(json.loads(never.to_json()))  # null: never
+    old = {k: v for k, v in d.items() if k not in ("landmarks_used", "alignment", "time_to_valid_s", "notes")}
+    check_fix_fields(old)  # a state file written before these keys still restores
+    assert Fix.from_dict(old).landmarks_used is None
+    with pytest.raises(ValueError, match="landmarks_used must be a list of names"):
+        Fix.from_dict({**d, "landmarks_used": [1]})

@@ -128,19 +128,23 @@ class FusedFix(NamedTuple):
 
 
 def horizontal_distance_m(slant_m: float, vehicle_alt_m: float, landmark_alt_m: float,
-                          lat_rad: float) -> tuple[float, float]:
+                          lat_rad: float, azimuth_rad: float | None = None) -> tuple[float, float]:
     """Ellipsoid arc length (m) under a slant range between two heights, and d(arc)/d(slant).
 
-    Law of cosines in the triangle Earth centre - vehicle - landmark on the local Gaussian sphere
-    R = sqrt(M N): cos theta = ((R+h1)^2 + (R+h2)^2 - r^2) / (2 (R+h1)(R+h2)), arc = R theta.
-    Sphere against ellipsoid errs ~1e-9 relative at a few km; heights AMSL against ellipsoidal
-    heights (geoid, ~50 m) ~1e-8 relative.
+    Law of cosines in the triangle Earth centre - vehicle - landmark on the osculating sphere of
+    the line's azimuth (Euler: 1/R = cos^2 A / M + sin^2 A / N; the Gaussian sqrt(M N) without an
+    azimuth): cos theta = ((R+h1)^2 + (R+h2)^2 - r^2) / (2 (R+h1)(R+h2)), arc = R theta. Below
+    20 km and 3 km of height it agrees with the ECEF chord to 1 mm (tests); heights AMSL against
+    ellipsoidal heights (geoid, ~50 m) err ~1e-8 relative.
     """
     r = finite("range_m", slant_m)
     h1 = finite("vehicle_alt_m", vehicle_alt_m)
     h2 = finite("landmark alt_m", landmark_alt_m)
     m, n = radii_of_curvature_m(lat_rad)
-    radius = math.sqrt(m * n)
+    if azimuth_rad is None:
+        radius = math.sqrt(m * n)
+    else:
+        radius = 1.0 / (math.cos(azimuth_rad) ** 2 / m + math.sin(azimuth_rad) ** 2 / n)
     a, b = radius + h1, radius + h2
     if not r > abs(h1 - h2):
         raise ValueError(f"range_m {r:g} m must exceed the height difference {abs(h1 - h2):g} m "
@@ -310,7 +314,7 @@ def _candidates(prior, lms, active, problems) -> list[tuple[float, float]]:
     return out
 
 
-def _observations(lms: Sequence[Landmark], active: Sequence[int], lat: float,
+def _observations(lms: Sequence[Landmark], active: Sequence[int], lat: float, heading: float,
                   vehicle_alt_m: float | None) -> list[_Obs]:
     obs = []
     for i in active:
@@ -319,7 +323,7 @@ def _observations(lms: Sequence[Landmark], active: Sequence[int], lat: float,
         if lm.range_m is not None:
             alt_l = 0.0 if lm.alt_m is None else lm.alt_m
             alt_v = alt_l if vehicle_alt_m is None else vehicle_alt_m
-            s, ds_dr = horizontal_distance_m(lm.range_m, alt_v, alt_l, lat)
+            s, ds_dr = horizontal_distance_m(lm.range_m, alt_v, alt_l, lat, heading + lm.bearing_rad)
             obs.append(_Obs(i, "range", s, ds_dr * lm.sigma_range_m))
     return obs
 
@@ -336,10 +340,14 @@ def _spread_words(x, h_obs, obs, lms) -> str | None:
     spread = max(min(abs(a - b), math.pi - abs(a - b)) for a in dirs for b in dirs)
     if spread >= MIN_SPREAD_RAD:
         return None
-    names = ", ".join(dict.fromkeys(repr(lms[o.landmark].name) for o in obs))
-    along = (math.degrees(dirs[-1]) + 90.0) % 180.0
-    return (f"the landmarks ({names}) lie on one line through the vehicle at azimuth {along:.1f} deg, "
-            "along the latitude parallel: the position along it is unknown, and with it the longitude")
+    return _line_words(list(dict.fromkeys(lms[o.landmark].name for o in obs)), dirs[-1] + math.pi / 2)
+
+
+def _line_words(names: Sequence[str], azimuth_rad: float) -> str:
+    listed = ", ".join(repr(n) for n in names)
+    return (f"the landmarks ({listed}) lie on one line through the vehicle at azimuth "
+            f"{math.degrees(azimuth_rad) % 180.0:.1f} deg, along the latitude parallel: the position "
+            "along it is unknown, and with it the longitude")
 
 
 def _collinear_note(x, obs, lms) -> str | None:
@@ -462,8 +470,13 @@ def solve_fused(
     conflicts: list[str] = []
     iterations = 0
     while active:
-        obs = _observations(lms, active, lat, vehicle_alt_m)
+        obs = _observations(lms, active, lat, heading, vehicle_alt_m)
         starts = _candidates(prior, lms, active, problems)
+        if not starts and len(active) > 1:
+            azimuths = [(heading + lms[i].bearing_rad) % math.pi for i in active]
+            spread = max(min(abs(a - b), math.pi - abs(a - b)) for a in azimuths for b in azimuths)
+            if spread < MIN_SPREAD_RAD and all(lms[i].range_m is None for i in active):
+                problems[:] = [_line_words([lms[i].name for i in active], azimuths[0])]
         if not starts:
             return FusedFix(_no_longitude(lat, heading, roll, pitch, p4, j_att, problems + notes),
                             (), (), (), empty, "geodesic", iterations)

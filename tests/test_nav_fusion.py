@@ -1,0 +1,338 @@
+"""The least-squares fix from every observation, judged by independent truth: landmarks placed with
+geographiclib's Direct from a true position, bearings and ranges computed from that truth with seeded
+noise, the inertial vectors perturbed by draws from their own covariance."""
+
+import math
+
+import numpy as np
+import pytest
+from geographiclib.geodesic import Geodesic
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.nav import (
+    Landmark,
+    dcm_body_to_ned,
+    earth_rate_ned_rad_s,
+    horizontal_distance_m,
+    radii_of_curvature_m,
+    rest_time_to_sigma_s,
+    solve_fix,
+    solve_fused,
+    specific_force_ned_m_s2,
+)
+from companion.nav.constants import DEG_PER_H_TO_RAD_S, WGS84_A_M, WGS84_E2
+from companion.nav.fusion import W_TEST_CRITICAL
+
+GEOD = Geodesic.WGS84
+r = math.radians
+HEADING, ROLL, PITCH = 37.0, 1.5, -2.0
+# navigation grade (NAVIGATION.md table): 0.003 deg/h, 25 ug residual bias; some white noise on top
+COV_W = (0.003 * DEG_PER_H_TO_RAD_S) ** 2 * np.eye(3)
+COV_F = (25e-6 * 9.80665) ** 2 * np.eye(3)
+
+
+def vectors(lat_deg, heading_deg=HEADING):
+    c_nb = dcm_body_to_ned(r(ROLL), r(PITCH), r(heading_deg)).T
+    return c_nb @ earth_rate_ned_rad_s(r(lat_deg)), c_nb @ specific_force_ned_m_s2(r(lat_deg))
+
+
+def place(name, lat_deg, lon_deg, azimuth_deg, distance_m, *, sigma_deg=0.01, bearing_error_deg=0.0,
+          sigma_range_m=None, range_error_m=0.0, heading_deg=HEADING, alt_m=None):
+    """A landmark at (azimuth, distance) from the true position, sighted with the given errors."""
+    g = GEOD.Direct(lat_deg, lon_deg, azimuth_deg, distance_m)
+    rng = None if sigma_range_m is None else distance_m + range_error_m
+    return Landmark(name, r(g["lat2"]), r(g["lon2"]), r(azimuth_deg + bearing_error_deg - heading_deg),
+                    r(sigma_deg), alt_m=alt_m, range_m=rng, sigma_range_m=sigma_range_m)
+
+
+def error_ne(sol, lat_deg, lon_deg):
+    """North and east error (m) of a solution against the truth, by geographiclib."""
+    g = GEOD.Inverse(lat_deg, lon_deg, math.degrees(sol.lat_rad), math.degrees(sol.lon_rad))
+    return g["s12"] * math.cos(r(g["azi1"])), g["s12"] * math.sin(r(g["azi1"]))
+
+
+def metric_cov(sol):
+    m, n = radii_of_curvature_m(sol.lat_rad)
+    s = np.diag([m, n * math.cos(sol.lat_rad)])
+    return s @ sol.cov[:2, :2] @ s
+
+
+def noisy_vectors(rng, lat_deg):
+    w, f = vectors(lat_deg)
+    return rng.multivariate_normal(w, COV_W), rng.multivariate_normal(f, COV_F)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    lat=st.floats(-70, 70),
+    azimuth=st.floats(-180, 180).filter(lambda a: abs(math.cos(r(a))) > 0.2),
+    distance=st.floats(1e3, 50e3),
+)
+def test_one_landmark_without_range_is_the_papers_answer(lat, azimuth, distance):
+    """The square system (no redundancy) reproduces solve_fix (eq. 7/9/11 on the geodesic)."""
+    w, f = vectors(lat)
+    lm = place("mast", lat, 30.0, azimuth, distance)
+    ref = solve_fix(w, f, COV_W, COV_F, [lm])
+    fused = solve_fused(w, f, COV_W, COV_F, [lm])
+    sol = fused.solution
+    if ref.landmark is None:  # the paper's path refuses: so does the fusion, for the same reason
+        assert sol.landmark is None and sol.problems == ref.problems
+        return
+    assert sol.lat_rad == pytest.approx(ref.lat_rad, abs=1e-12)
+    assert sol.lon_rad == pytest.approx(ref.lon_rad, abs=1e-11)  # 0.06 mm
+    assert sol.heading_rad == pytest.approx(ref.heading_rad, abs=1e-12)
+    sd = np.sqrt(np.diag(ref.cov))
+    np.testing.assert_allclose(sol.cov / np.outer(sd, sd), ref.cov / np.outer(sd, sd), atol=1e-6)
+    assert sol.ellipse.major_m == pytest.approx(ref.ellipse.major_m, rel=1e-6)
+    assert fused.landmarks_used == ("mast",) and sol.landmark == "mast"
+    assert all(math.isnan(x.w) for x in fused.residuals)  # no redundancy: nothing can be tested
+
+
+def test_three_landmarks_a_few_km_away_fix_the_position_to_metres():
+    """Issue 12: 3-5 km at well-spread azimuths, 0.01 deg bearings: 1-sigma <= 20 m, within 4 sigma."""
+    rng = np.random.default_rng(12)
+    lat, lon = 49.84, 24.03
+    for _ in range(5):
+        w, f = noisy_vectors(rng, lat)
+        lms = [place(name, lat, lon, az, d, bearing_error_deg=rng.normal(0, 0.01))
+               for name, az, d in (("church", 20.0, 3000.0), ("mast", 140.0, 4000.0),
+                                   ("tower", 255.0, 5000.0))]
+        fused = solve_fused(w, f, COV_W, COV_F, lms)
+        sol = fused.solution
+        assert sorted(fused.landmarks_used) == ["church", "mast", "tower"] and not sol.problems
+        assert sol.ellipse.major_m <= 20.0
+        e = np.array(error_ne(sol, lat, lon))
+        assert math.sqrt(e @ np.linalg.solve(metric_cov(sol), e)) < 4.0
+        # the heading, now seen through three bearings, is far better than the gyrocompass' 0.03 deg
+        assert math.degrees(sol.sigma("heading")) < 0.01
+        assert abs(math.degrees(sol.heading_rad) - HEADING) < 4 * math.degrees(sol.sigma("heading"))
+
+
+def test_one_ranged_landmark_fixes_the_position_to_its_range_and_bearing():
+    """sigma ~ sqrt((d sigma_azimuth)^2 + sigma_range^2), sigma_azimuth from bearing and heading."""
+    lat, lon, d = 48.45, 30.52, 3800.0
+    w, f = vectors(lat)
+    lm = place("mast", lat, lon, 75.0, d, sigma_range_m=2.0)
+    fused = solve_fused(w, f, COV_W, COV_F, [lm])
+    sol = fused.solution
+    ref = solve_fix(w, f, COV_W, COV_F, [lm._replace(range_m=None, sigma_range_m=None)])
+    sigma_az = math.hypot(r(0.01), ref.sigma("heading"))
+    expected = math.hypot(d * sigma_az, 2.0)
+    assert sol.ellipse.major_m <= 20.0
+    assert math.hypot(sol.ellipse.major_m, sol.ellipse.minor_m) == pytest.approx(expected, rel=0.05)
+    assert ref.ellipse.major_m > 100 * sol.ellipse.major_m  # what the range is worth
+    assert max(map(abs, error_ne(sol, lat, lon))) < 0.01  # error-free inputs: the truth itself
+
+
+def test_the_range_turns_a_10_km_one_landmark_fix_into_metres():
+    """The issue's measurement: navigation grade at 49.84 N, one landmark 3.5 km at azimuth 75 deg.
+    Without the range the point slides along the bearing line, east by tan(A) per metre of latitude
+    error (eq. 11's second term): ~10 km 1-sigma; with a 2 m range it is metres, and right."""
+    lat, lon = 49.84, 24.03
+    cov_w = COV_W + (0.0042 * DEG_PER_H_TO_RAD_S) ** 2 * np.eye(3)  # + 10 min of 0.002 deg/sqrt(h) ARW
+    rng = np.random.default_rng(4984)
+    w, f = vectors(lat)
+    w, f = rng.multivariate_normal(w, cov_w), rng.multivariate_normal(f, COV_F)
+    bare = place("mast", lat, lon, 75.0, 3500.0)
+    one = solve_fix(w, f, cov_w, COV_F, [bare])
+    ranged = solve_fused(w, f, cov_w, COV_F, [place("mast", lat, lon, 75.0, 3500.0, sigma_range_m=2.0,
+                                                      range_error_m=1.3)]).solution
+    m, _ = radii_of_curvature_m(r(lat))
+    slide = math.hypot(1, math.tan(r(75)))  # the point moves along the line: sec A per metre north
+    assert one.ellipse.major_m == pytest.approx(m * one.sigma("lat") * slide, rel=0.02)
+    assert one.ellipse.major_m > 7e3
+    assert ranged.ellipse.major_m < 20.0
+    e = np.array(error_ne(ranged, lat, lon))
+    assert math.sqrt(e @ np.linalg.solve(metric_cov(ranged), e)) < 4.0
+
+
+def test_monte_carlo_normalized_errors_have_unit_rms():
+    """200 draws of every input error on one geometry (two bearings and a ranged landmark): the
+    normalized horizontal errors scatter as the reported covariance says (NEES mean ~ 2)."""
+    rng = np.random.default_rng(200)
+    lat, lon = 45.0, 10.0
+    nees, z = [], []
+    for _ in range(200):
+        w, f = noisy_vectors(rng, lat)
+        lms = [
+            place("a", lat, lon, 10.0, 3000.0, bearing_error_deg=rng.normal(0, 0.02), sigma_deg=0.02),
+            place("b", lat, lon, 120.0, 4500.0, bearing_error_deg=rng.normal(0, 0.02), sigma_deg=0.02),
+            place("c", lat, lon, 230.0, 4000.0, bearing_error_deg=rng.normal(0, 0.02), sigma_deg=0.02,
+                  sigma_range_m=3.0, range_error_m=rng.normal(0, 3.0)),
+        ]
+        sol = solve_fused(w, f, COV_W, COV_F, lms, w_critical=math.inf).solution
+        e = np.array(error_ne(sol, lat, lon))
+        c = metric_cov(sol)
+        nees.append(e @ np.linalg.solve(c, e))
+        z.extend(e / np.sqrt(np.diag(c)))
+    assert np.mean(nees) == pytest.approx(2.0, rel=0.2)
+    assert math.sqrt(np.mean(np.square(z))) == pytest.approx(1.0, abs=0.12)
+
+
+def test_a_sighting_that_disagrees_is_named_and_left_out():
+    lat, lon = 49.84, 24.03
+    rng = np.random.default_rng(7)
+    w, f = noisy_vectors(rng, lat)
+    # five bearings: position and heading take three, redundancy 2 (with four, see the next test)
+    lms = [place(name, lat, lon, az, d, bearing_error_deg=err)
+           for name, az, d, err in (("church", 20.0, 3000.0, 0.004), ("mast", 110.0, 4000.0, -0.006),
+                                    ("tower", 200.0, 5000.0, 0.003), ("chimney", 300.0, 3500.0, 0.5),
+                                    ("bridge", 250.0, 4500.0, -0.008))]
+    fused = solve_fused(w, f, COV_W, COV_F, lms)
+    sol = fused.solution
+    assert "chimney" not in fused.landmarks_used and len(fused.landmarks_used) == 4
+    assert any(p.startswith("landmark 'chimney' left out: its bearing disagrees with the rest by")
+               and f"|w| > {W_TEST_CRITICAL:g}" in p for p in sol.problems), sol.problems
+    assert not fused.conflicts
+    assert all(abs(x.w) <= W_TEST_CRITICAL for x in fused.residuals)
+    e = np.array(error_ne(sol, lat, lon))
+    assert math.sqrt(e @ np.linalg.solve(metric_cov(sol), e)) < 4.0
+    # with the chimney kept the fix is pulled tens of metres off
+    kept = solve_fused(w, f, COV_W, COV_F, lms, w_critical=math.inf).solution
+    assert math.hypot(*error_ne(kept, lat, lon)) > 10 * math.hypot(*error_ne(sol, lat, lon))
+
+
+def test_a_disagreement_that_cannot_be_pinned_on_one_sighting_is_a_conflict():
+    """Four bearings: position and heading take three, redundancy 1 (the inertial priors are weak
+    against 0.01 deg bearings), so every w is the same: nothing is left out, the conflict is said."""
+    lat, lon = 49.84, 24.03
+    w, f = vectors(lat)
+    lms = [place(name, lat, lon, az, d, bearing_error_deg=err)
+           for name, az, d, err in (("church", 20.0, 3000.0, 0.0), ("mast", 110.0, 4000.0, 0.0),
+                                    ("tower", 200.0, 5000.0, 0.0), ("chimney", 300.0, 3500.0, 0.5))]
+    fused = solve_fused(w, f, COV_W, COV_F, lms)
+    assert len(fused.landmarks_used) == 4
+    assert fused.conflicts and "cannot tell which one is wrong" in fused.conflicts[0]
+
+
+def test_an_inertial_latitude_that_disagrees_with_the_landmarks_is_a_conflict():
+    lat, lon = 45.0, 30.0
+    w, f = vectors(lat + 0.2)  # 22 km: a gyro bias far beyond the configured 0.003 deg/h
+    lms = [place(n, lat, lon, az, 4000.0) for n, az in (("a", 0.0), ("b", 120.0), ("c", 240.0))]
+    fused = solve_fused(w, f, COV_W, COV_F, lms)
+    assert any("the inertial latitude disagrees with the landmarks" in c for c in fused.conflicts)
+    assert math.hypot(*error_ne(fused.solution, lat, lon)) < 5.0  # the landmarks still place it
+
+
+def test_landmarks_on_one_line_along_the_parallel_give_no_longitude_in_words():
+    lat, lon = 45.0, 30.0
+    w, f = vectors(lat)
+    lms = [place("east", lat, lon, 89.9, 4000.0), place("west", lat, lon, 269.9, 5000.0)]
+    sol = solve_fused(w, f, COV_W, COV_F, lms).solution
+    assert math.isnan(sol.lon_rad) and sol.landmark is None and sol.ellipse is None
+    assert any("lie on one line through the vehicle" in p and "along the latitude parallel" in p
+               and "longitude" in p for p in sol.problems), sol.problems
+    # a range along that line fixes it
+    lms[0] = place("east", lat, lon, 89.9, 4000.0, sigma_range_m=2.0)
+    sol = solve_fused(w, f, COV_W, COV_F, lms).solution
+    assert sol.ellipse.major_m < 10.0
+
+
+def test_landmarks_on_a_north_south_line_are_noted_and_still_fix():
+    lat, lon = 45.0, 30.0
+    w, f = vectors(lat)
+    lms = [place("north", lat, lon, 0.0, 4000.0), place("south", lat, lon, 180.0, 3000.0)]
+    sol = solve_fused(w, f, COV_W, COV_F, lms).solution
+    assert math.isfinite(sol.lon_rad)
+    assert any("lie on one line through the vehicle at azimuth 0.0 deg" in p
+               and "only the inertial latitude" in p for p in sol.problems), sol.problems
+    assert sol.sigma_east_m < 2.0 and sol.sigma_north_m > 1000.0
+
+
+def test_a_landmark_useless_alone_helps_the_others():
+    """Alone, a bearing along the parallel gives no longitude (the paper's limit, as solve_fix);
+    with another landmark it is a precise line of position across the parallel."""
+    lat, lon = 48.45, 30.52
+    w, f = vectors(lat)
+    east = place("east-tower", lat, lon, 89.9, 30e3)
+    alone = solve_fused(w, f, COV_W, COV_F, [east]).solution
+    assert alone.landmark is None and any("ill-conditioned" in p for p in alone.problems)
+    good = place("mast", lat, lon, -58.0, 30e3)
+    ref = solve_fix(w, f, COV_W, COV_F, [east, good])
+    fused = solve_fused(w, f, COV_W, COV_F, [east, good])
+    assert set(fused.landmarks_used) == {"east-tower", "mast"}
+    assert fused.solution.ellipse.major_m < ref.ellipse.major_m / 50
+
+
+def test_a_landmark_beyond_its_range_is_left_out():
+    lat, lon = 45.0, 30.0
+    w, f = vectors(lat)
+    lms = [place(n, lat, lon, az, 4000.0) for n, az in (("a", 0.0), ("b", 120.0), ("c", 240.0))]
+    lms[2] = lms[2]._replace(max_range_m=2000.0)
+    fused = solve_fused(w, f, COV_W, COV_F, lms)
+    assert "c" not in fused.landmarks_used
+    assert any(p.startswith("landmark 'c' left out: the fix puts it 4.0 km away")
+               for p in fused.solution.problems)
+
+
+def test_range_and_sigma_go_together():
+    w, f = vectors(45.0)
+    lm = place("m", 45.0, 30.0, 10.0, 3000.0)._replace(range_m=3000.0)
+    with pytest.raises(ValueError, match="range_m and sigma_range_m go together"):
+        solve_fused(w, f, COV_W, COV_F, [lm])
+
+
+def _ecef(lat_deg, lon_deg, h_m):
+    lat, lon = r(lat_deg), r(lon_deg)
+    n = WGS84_A_M / math.sqrt(1 - WGS84_E2 * math.sin(lat) ** 2)
+    return np.array([(n + h_m) * math.cos(lat) * math.cos(lon), (n + h_m) * math.cos(lat) * math.sin(lon),
+                     (n * (1 - WGS84_E2) + h_m) * math.sin(lat)])
+
+
+@settings(max_examples=40, deadline=None)
+@given(distance=st.floats(50.0, 20e3), h1=st.floats(-100, 3000), h2=st.floats(-100, 3000),
+       azimuth=st.floats(0, 360), lat=st.floats(-70, 70))
+def test_slant_range_to_horizontal_distance_against_the_ecef_chord(distance, h1, h2, azimuth, lat):
+    """Truth: the straight line between the two points in ECEF (a laser's path), by hand."""
+    g = GEOD.Direct(lat, 0.0, azimuth, distance)
+    slant = float(np.linalg.norm(_ecef(lat, 0.0, h1) - _ecef(g["lat2"], g["lon2"], h2)))
+    s, ds_dr = horizontal_distance_m(slant, h1, h2, r(lat), r(azimuth))
+    assert s == pytest.approx(distance, abs=1e-3)
+    assert ds_dr >= 1.0 - 1e-3  # the arc on the ellipsoid is shorter than at height by h / R
+    with pytest.raises(ValueError, match="must exceed the height difference"):
+        horizontal_distance_m(10.0, 0.0, 50.0, 0.0)
+
+
+def test_a_ranged_landmark_above_the_vehicle_uses_both_heights():
+    lat, lon = 45.0, 30.0
+    w, f = vectors(lat)
+    g = GEOD.Direct(lat, lon, 40.0, 3000.0)
+    slant = float(np.linalg.norm(_ecef(lat, lon, 150.0) - _ecef(g["lat2"], g["lon2"], 650.0)))
+    lm = Landmark("hill", r(g["lat2"]), r(g["lon2"]), r(40.0 - HEADING), r(0.01), alt_m=650.0, range_m=slant,
+                  sigma_range_m=1.0)
+    good = solve_fused(w, f, COV_W, COV_F, [lm], vehicle_alt_m=150.0).solution
+    level = solve_fused(w, f, COV_W, COV_F, [lm]).solution  # without the vehicle's: taken as level
+    assert math.hypot(*error_ne(good, lat, lon)) < 0.05
+    assert math.hypot(*error_ne(level, lat, lon)) == pytest.approx(slant - 3000.0, rel=0.05)  # ~41 m
+
+
+def test_time_to_sigma_is_the_closed_form_without_landmarks():
+    """Latitude alone: sigma_N(T)^2 = M^2 (a noise T0/T + b floor): T = T0 a / (target^2/M^2 - b)."""
+    lat = 45.0
+    w, f = vectors(lat)
+    noise_w, floor_w = COV_W * 9.0, COV_W
+    lin = solve_fused(w, f, noise_w + floor_w, COV_F, []).linearization
+    floor_m = lin.horizontal_sigma_m(floor_w, COV_F)
+    now_m = lin.horizontal_sigma_m(noise_w + floor_w, COV_F)
+    target = 2.0 * floor_m
+    t0 = 100.0
+    # sigma^2 = noise_part T0/T + floor_part
+    expect = t0 * (now_m**2 - floor_m**2) / (target**2 - floor_m**2) - t0
+    got = rest_time_to_sigma_s(lin, noise_w, np.zeros((3, 3)), floor_w, COV_F, t0, target)
+    assert got == pytest.approx(expect, rel=2e-3)
+    assert rest_time_to_sigma_s(lin, noise_w, np.zeros((3, 3)), floor_w, COV_F, t0, now_m * 1.01) == 0.0
+    assert rest_time_to_sigma_s(lin, noise_w, np.zeros((3, 3)), floor_w, COV_F, t0, floor_m * 0.99) is None
+
+
+def test_time_to_sigma_with_a_landmark_meets_the_target_when_propagated():
+    lat, lon = 49.84, 24.03
+    w, f = vectors(lat)
+    noise_w = COV_W * 25.0
+    fused = solve_fused(w, f, noise_w + COV_W, COV_F, [place("mast", lat, lon, 20.0, 4000.0)])
+    target = 2500.0
+    t_more = rest_time_to_sigma_s(fused.linearization, noise_w, np.zeros((3, 3)), COV_W, COV_F, 60.0, target)
+    assert t_more > 0
+    k = 60.0 / (60.0 + t_more)
+    after = solve_fused(w, f, noise_w * k + COV_W, COV_F, [place("mast", lat, lon, 20.0, 4000.0)])
+    assert after.solution.ellipse.major_m == pytest.approx(target, rel=2e-3)
