@@ -336,3 +336,23 @@ def test_time_to_sigma_with_a_landmark_meets_the_target_when_propagated():
     k = 60.0 / (60.0 + t_more)
     after = solve_fused(w, f, noise_w * k + COV_W, COV_F, [place("mast", lat, lon, 20.0, 4000.0)])
     assert after.solution.ellipse.major_m == pytest.approx(target, rel=2e-3)
+
+
+@pytest.mark.parametrize("method", ["geodesic", "rhumb", "rhumb_ellipsoid"])
+def test_the_linearization_reproduces_the_fix_covariance(method):
+    """time_to_valid_s propagates other input covariances through the same fix: at the fix's own
+    inputs it must give the fix's own covariance (the paper's rhumb methods included)."""
+    lat, lon = 48.0, 30.0
+    w, f = vectors(lat)
+    fused = solve_fused(w, f, COV_W, COV_F, [place("mast", lat, lon, -58.0, 30e3)], lon_method=method)
+    assert fused.method == method and fused.landmarks_used == ("mast",)
+    got = fused.linearization.covariance(COV_W, COV_F)
+    sd = np.sqrt(np.diag(fused.solution.cov))
+    np.testing.assert_allclose(got / np.outer(sd, sd), fused.solution.cov / np.outer(sd, sd), atol=1e-6)
+
+
+def test_without_landmarks_longitude_is_unknown_and_nothing_is_blamed():
+    w, f = vectors(45.0)
+    fused = solve_fused(w, f, COV_W, COV_F, [])
+    assert math.isnan(fused.solution.lon_rad) and fused.solution.problems == () and fused.landmarks_used == ()
+    assert fused.solution.sigma_north_m == pytest.approx(fused.linearization.horizontal_sigma_m(COV_W, COV_F))

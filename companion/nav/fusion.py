@@ -513,8 +513,8 @@ def solve_fused(
             continue
         b = np.concatenate([l_inv @ _prior_residual(x, prior), v / sig])
         residuals, prior_w = _w_tests(x, prior, p4, a, b, cov, obs, lms, u)
-        ranked = sorted(((abs(r.w), r.landmark, r.kind, r.w) for r in residuals if math.isfinite(r.w)),
-                        reverse=True)
+        ranked = sorted(((abs(r.w), obs[k].landmark, r.kind, r.w, k) for k, r in enumerate(residuals)
+                         if math.isfinite(r.w)), reverse=True)
         ranked_prior = sorted(((abs(wv), name, wv) for name, wv in prior_w.items() if math.isfinite(wv)),
                               reverse=True)
         top = ranked[0] if ranked else None
@@ -529,10 +529,9 @@ def solve_fused(
                 conflicts.append(f"the sightings disagree (|w| = {top[0]:.1f} > {w_critical:g}) and the "
                                  "observations cannot tell which one is wrong: add a landmark or a range")
             else:
-                name = top[1]
-                i = next(i for i in active if lms[i].name == name)
+                i, res = top[1], residuals[top[4]]
+                name = lms[i].name
                 unit = "deg" if top[2] == "bearing" else "m"
-                res = next(r for r in residuals if r.landmark == name and r.kind == top[2])
                 value = math.degrees(res.residual) if top[2] == "bearing" else res.residual
                 notes.append(f"landmark {name!r} left out: its {top[2]} disagrees with the rest by "
                              f"{value:+.3g} {unit} (w = {top[3]:.1f}, |w| > {w_critical:g})")
@@ -541,22 +540,23 @@ def solve_fused(
         note = _collinear_note(x, obs, lms)
         if note is not None:
             notes.append(note)
-        used = _order_by_information(cov, h_obs, sig, obs, lms, x[0])
+        order = _order_by_information(cov, h_obs, sig, obs, x[0])
+        used = tuple(lms[i].name for i in order)
         lin = Linearization(j_att, h_obs, sig, float(x[0]))
-        first = next(i for i in active if lms[i].name == used[0])
+        first = order[0]
         sn, se, corr, ell = horizontal_metres(float(x[0]), cov[:2, :2])
         sol = FixSolution(float(x[0]), float(_wrap(x[1])), float(x[2] % (2 * math.pi)), float(x[3]),
                           float(x[4]), cov, sn, se, corr, ell, used[0],
                           float(_inverse(x[0], x[1], lms[first])[0]), tuple(notes))
         return FusedFix(sol, used, tuple(residuals), tuple(conflicts), lin, "geodesic", iterations)
-    if not active and not problems:
+    if lms and not active and not problems:
         problems.append("no landmark is left to give a longitude")
     return FusedFix(_no_longitude(lat, heading, roll, pitch, p4, j_att, notes + problems), (), (),
                     tuple(conflicts), empty, "geodesic", iterations)
 
 
-def _order_by_information(cov, h_obs, sig, obs, lms, lat) -> tuple[str, ...]:
-    """Landmark names, most horizontal variance explained first: trace of the metric north/east
+def _order_by_information(cov, h_obs, sig, obs, lat) -> list[int]:
+    """Landmark indices, most horizontal variance explained first: trace of the metric north/east
     block of P H_i^T R_i^-1 H_i P (the first-order share of each landmark in the fix)."""
     m, n = radii_of_curvature_m(lat)
     scale = np.diag([m, n * math.cos(lat)])
@@ -564,8 +564,7 @@ def _order_by_information(cov, h_obs, sig, obs, lms, lat) -> tuple[str, ...]:
     for k, o in enumerate(obs):
         g = cov @ h_obs[k] / sig[k]
         share[o.landmark] = share.get(o.landmark, 0.0) + float(np.sum((scale @ g[:2]) ** 2))
-    order = sorted(share, key=lambda i: -share[i])
-    return tuple(lms[i].name for i in order)
+    return sorted(share, key=lambda i: -share[i])
 
 
 
