@@ -5,8 +5,13 @@ Python start-up included) and >= 100x in messages per second on a log of a few m
 peak memory of the replay process must not grow with the log. Medians of --repeats runs.
 With --baseline REV the big log is also replayed by that git revision (a temporary worktree),
 its runs interleaved with this tree's: the lossy-link work must keep the messages/s it found.
+fasttlogparser (the C++/pybind11 tlog parser on PyPI) parsing the big log in-process is measured
+too when it is importable here, or in the interpreter --fasttlogparser-python names; it compiles
+from source: `pip install scikit-build-core pybind11 numpy`, then
+`pip install --no-build-isolation fasttlogparser` (about 1.5 minutes on this machine).
 
     .venv/bin/python bench/bench_replay.py [--big-samples 3000000] [--repeats 3] [--baseline REV]
+        [--fasttlogparser-python /path/to/venv/bin/python]
 """
 
 from __future__ import annotations
@@ -95,12 +100,31 @@ def reader_only_s(path: Path) -> float:
     return time.perf_counter() - t0
 
 
+_FTP = """import sys, time
+import fasttlogparser
+t0 = time.perf_counter()
+messages, _ = fasttlogparser.parseTLog(sys.argv[1])
+print(time.perf_counter() - t0, sum(len(next(iter(v.values()))) for v in messages.values() if v))
+"""
+
+
+def fasttlogparser_parse_s(path: Path, python: str) -> tuple[float, int] | None:
+    """(in-process seconds, messages) of fasttlogparser.parseTLog on path, or None if absent."""
+    proc = subprocess.run([python, "-c", _FTP, str(path)], capture_output=True, text=True)
+    if proc.returncode != 0:
+        return None
+    t, n = proc.stdout.split()
+    return float(t), int(n)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--small-samples", type=int, default=200_000)
     ap.add_argument("--big-samples", type=int, default=3_000_000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--baseline", metavar="REV", help="also replay the big log with this git revision")
+    ap.add_argument("--fasttlogparser-python", default=sys.executable, metavar="PYTHON",
+                    help="an interpreter that has fasttlogparser (default: this one)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         small, big = Path(tmp) / "small.tlog", Path(tmp) / "big.tlog"
@@ -127,6 +151,7 @@ def main() -> int:
             ours_big = [replay_process(big) for _ in range(args.repeats)]
         pym = [pymavlink_parse_s(small) for _ in range(args.repeats)]
         reader_big = [reader_only_s(big) for _ in range(args.repeats)]
+        ftp = [fasttlogparser_parse_s(big, args.fasttlogparser_python) for _ in range(args.repeats)]
         n_small, n_big = frames_in(small), frames_in(big)
         assert all(n == n_small for _, n in pym), "pymavlink and companion.wire disagree on the count"
     pym_s = statistics.median(t for t, _ in pym)
@@ -142,9 +167,18 @@ def main() -> int:
           f"{big_rate:>10,.0f} {max(m for _, m in ours_big):>8.0f}")
     print(f"{'companion.wire reader alone, in-process (big)':42} {n_big:>10,} {reader_s:>8.2f} "
           f"{n_big / reader_s:>10,.0f} {'':>8}")
+    ftp_s = statistics.median(t for t, _ in ftp) if all(ftp) else None
+    if ftp_s is not None:
+        print(f"{'fasttlogparser parse only, in-process (big)':42} {ftp[0][1]:>10,} {ftp_s:>8.2f} "
+              f"{ftp[0][1] / ftp_s:>10,.0f} {'':>8}")
+    else:
+        print("fasttlogparser: not installed (see this file's docstring)")
     print(f"ratio, 200k log, whole process vs pymavlink parse: {pym_s / small_s:.1f}x (target >= 20x)")
     print(f"ratio, big log, msgs/s vs pymavlink's:             {big_rate / pym_rate:.1f}x (target >= 100x)")
     print(f"ratio, big log, reader alone vs pymavlink's:       {n_big / reader_s / pym_rate:.1f}x")
+    if ftp_s is not None:
+        print(f"ratio, big log, whole replay vs fasttlogparser's parse alone: {ftp_s / big_s:.2f}x "
+              "(target > 1: the whole replay ahead of the C++ parser)")
     if base_big:
         base_s = statistics.median(t for t, _ in base_big)
         print(f"ratio, big log, msgs/s of this tree vs {args.baseline}: {base_s / big_s:.2f}x (target >= 1) "
