@@ -276,6 +276,12 @@ def test_origin_then_home_reach_the_vehicle_and_are_confirmed(live):
     assert last["inject"]["origin"] == "confirmed" and last["inject"]["home"] == "confirmed"
     assert last["link"]["state"] == "connected"
     assert last["sensor_verdict"] == first.sensor_verdict != ""
+    # What the operator beside the vehicle waits for: IMU seconds to a valid fix, 0 once met.
+    published = [p for p in live.zenoh if p.get("type") == "fix"]
+    with_fix = [st for st in statuses_of(live.zenoh) if st["fix"] is not None and st["fix"]["valid"]]
+    assert with_fix and all(st["fix"]["time_to_valid_s"] == 0.0 for st in with_fix)
+    assert published[-1]["time_to_valid_s"] == with_fix[-1]["fix"]["time_to_valid_s"]
+    assert with_fix[-1]["fix"]["landmarks_used"] == published[-1]["landmarks_used"] != []
 
 
 def test_gps_input_while_at_rest_and_never_after_the_drive_off(live, sim):

@@ -495,6 +495,9 @@ class LiveService:
                 "restored": fix.restored,
                 "t_end_s": fix.t_end_s,
                 "sigma_horizontal_m": fix.sigma_horizontal_m,
+                # IMU seconds still needed at rest until the 1-sigma meets max_sigma_m (None: never)
+                "time_to_valid_s": fix.time_to_valid_s,
+                "landmarks_used": fix.landmarks_used,
             },
             "inject": self.injector.status(),
             "altitude": {
