@@ -39,10 +39,25 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=None, help="worker processes for several logs "
                    "(default: the number of cores)")
     r.add_argument("--csv", help="several logs: also write the table (a row per log) to this CSV file")
+    r.add_argument("--sightings", metavar="FILE.jsonl", help="landmark sightings stamped with IMU times "
+                   "(imu_time_s), applied as the live service applies them (one log only)")
 
     run = sub.add_parser("run", help="run the live service on a MAVLink link until SIGINT/SIGTERM")
     run.add_argument("--config", required=True, help="TOML configuration")
     run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+
+    st = sub.add_parser("sight", help="send a landmark sighting to the running service and print its answer")
+    st.add_argument("--config", required=True, help="TOML configuration ([zenoh], [[landmark]])")
+    st.add_argument("--landmark", required=True,
+                    help="a landmark of the config, or a new name with --lat/--lon")
+    st.add_argument("--bearing", type=float, required=True, help="deg clockwise from the vehicle's heading")
+    st.add_argument("--sigma", type=float, help="1-sigma of the bearing, deg (default: the landmark's)")
+    st.add_argument("--range", type=float, help="laser (slant) range to the landmark, m")
+    st.add_argument("--sigma-range", type=float, help="1-sigma of the range, m")
+    st.add_argument("--lat", type=float, help="a new landmark's latitude, deg")
+    st.add_argument("--lon", type=float, help="a new landmark's longitude, deg")
+    st.add_argument("--alt", type=float, help="a new landmark's altitude, m AMSL")
+    st.add_argument("--timeout", type=float, default=5.0, help="wait this long for the answer, s")
 
     lst = sub.add_parser("listen", help="print the fixes and status a service publishes on Zenoh")
     lst.add_argument("--config", help="TOML configuration ([zenoh] section)")
@@ -53,10 +68,24 @@ def _parser() -> argparse.ArgumentParser:
 
 def _replay(args) -> int:
     from companion.config import load_config
-    from companion.replay import format_table, replay_log
+    from companion.replay import format_table, load_sightings, replay_log
+    from companion.sighting import SightingError
     from companion.wire.reader import TlogError
 
     cfg = load_config(args.config)
+    sightings = []
+    if args.sightings:
+        if len(args.log) > 1:
+            print("companion: --sightings replays one log", file=sys.stderr)
+            return EXIT_USAGE
+        try:
+            sightings = load_sightings(args.sightings, cfg)
+        except SightingError as exc:  # names the file and line
+            print(f"companion: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        except (OSError, ValueError) as exc:
+            print(f"companion: {args.sightings}: {exc}", file=sys.stderr)
+            return EXIT_USAGE
     if len(args.log) > 1 or args.csv or args.jobs is not None:
         from companion.batch import BatchError, main_batch
 
@@ -70,7 +99,7 @@ def _replay(args) -> int:
             return EXIT_USAGE
     log = args.log[0]
     try:
-        result = replay_log(log, cfg, progress=None if args.no_progress else sys.stderr)
+        result = replay_log(log, cfg, progress=None if args.no_progress else sys.stderr, sightings=sightings)
     except TlogError as exc:
         print(f"companion: {log}: {exc}", file=sys.stderr)
         return EXIT_UNREADABLE
@@ -90,6 +119,23 @@ def _run(args) -> int:
     return run_service(load_config(args.config), log_level=args.log_level)
 
 
+def _sight(args) -> int:
+    from companion.config import load_config
+    from companion.service.bus import BusSettings, sight
+    from companion.sighting import SightingError, parse_sighting
+
+    cfg = load_config(args.config)
+    named = {"bearing_deg": args.bearing, "sigma_bearing_deg": args.sigma, "range_m": args.range,
+             "sigma_range_m": args.sigma_range, "lat_deg": args.lat, "lon_deg": args.lon, "alt_m": args.alt}
+    doc = {"landmark": args.landmark, **{k: v for k, v in named.items() if v is not None}}
+    try:
+        parse_sighting(doc, cfg.landmark)  # the service's own rules: refused here at once
+    except SightingError as exc:
+        print(f"companion sight: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return sight(BusSettings.from_config(cfg.zenoh), doc, timeout_s=args.timeout)
+
+
 def _listen(args) -> int:
     from companion.config import load_config
     from companion.service.bus import BusSettings, listen
@@ -106,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from companion.config import ConfigError
     except KeyboardInterrupt:
         return 130
-    handler = {"replay": _replay, "run": _run, "listen": _listen}[args.command]
+    handler = {"replay": _replay, "run": _run, "sight": _sight, "listen": _listen}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

@@ -103,6 +103,8 @@ class ZenohConfig:
     connect: tuple[str, ...] = spec(())
     listen: tuple[str, ...] = spec(())
     multicast_scouting: bool = spec(False, doc="off by default: explicit endpoints only")
+    accept_sightings: bool = spec(False, doc="take sightings from {key_prefix}/sighting (anyone on the "
+                                  "network can then move the position handed to the autopilot)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -262,13 +264,21 @@ def load_config(path: str | Path | None) -> Config:
         raise ConfigError(f"{p}: {exc}") from None
 
 
+def nav_landmark(lm: LandmarkConfig) -> Landmark:
+    """A [[landmark]] (or a sighting, checked as one) in the navigation's units (radians)."""
+    rad = math.radians
+    return Landmark(lm.name, rad(lm.lat_deg), rad(lm.lon_deg), rad(lm.bearing_deg), rad(lm.sigma_bearing_deg),
+                    lm.max_range_m, lm.alt_m, lm.range_m, lm.sigma_range_m)
+
+
+def landmark_config(table: Any, path: str) -> LandmarkConfig:
+    """One [[landmark]] table checked as the config file's are (ConfigError naming the key)."""
+    return _build(LandmarkConfig, table, path)
+
+
 def pipeline_settings(cfg: Config) -> PipelineSettings:
     """The pipeline's settings from a config: the landmarks in radians, the sections as they are."""
-    landmarks = tuple(
-        Landmark(lm.name, math.radians(lm.lat_deg), math.radians(lm.lon_deg), math.radians(lm.bearing_deg),
-                 math.radians(lm.sigma_bearing_deg), lm.max_range_m, lm.alt_m, lm.range_m, lm.sigma_range_m)
-        for lm in cfg.landmark
-    )
+    landmarks = tuple(nav_landmark(lm) for lm in cfg.landmark)
     return PipelineSettings(
         gyro_bias_deg_h=cfg.imu.gyro_bias_deg_h,
         accel_bias_mg=cfg.imu.accel_bias_mg,

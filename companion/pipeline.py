@@ -25,6 +25,7 @@ import numpy as np
 from companion.estimate import StreamFacts, estimate_fix, rest_long_enough
 from companion.fix import Fix
 from companion.gapfill import GapFiller
+from companion.nav import Landmark
 from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
 from companion.settings import PipelineSettings
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
@@ -349,7 +350,7 @@ class _Rows:
 
 class _Segment:
     __slots__ = ("armed", "armed_t", "base_thr", "breaks", "check", "fifo", "first_used", "fixes",
-                 "last_t", "n_rest", "next_thr", "onset_t", "stats", "transferred")
+                 "last_t", "n_rest", "next_thr", "onset_t", "sightings", "stats", "transferred")
 
     def __init__(self, stats: PiecewiseStats, first_used: int, onset_t: float):
         self.stats = stats
@@ -366,6 +367,7 @@ class _Segment:
         self.last_t = math.nan  # newest row seen in this rest
         self.check: _OutageCheck | None = None  # an outage whose test is pending
         self.breaks: deque[int] = deque()  # rest indices where the stream stopped (gaps)
+        self.sightings: dict[str, Landmark] = {}  # taken during this rest (add_sighting), by name
 
 
 class _OutageCheck:
@@ -902,11 +904,32 @@ class Pipeline:
             if j < ts.shape[0]:
                 seg.armed, seg.armed_t = seg.transferred + j, float(ts[j])
 
+    def add_sighting(self, landmark: Landmark) -> tuple[list[Event], str | None]:
+        """A landmark sighted during the current rest (its bearing relative to this rest's heading):
+        it joins the configured landmarks (replacing one of the same name) for every fix of this
+        rest, and the fix is solved again at once with the data so far. Returns (events, None),
+        or ([], why not) when there is no rest to apply it to."""
+        run = self._run
+        seg = run.seg if run is not None else None
+        if seg is None or self._state not in ("collecting", "fixed"):
+            return [], (f"the vehicle is not at rest (state {self._state}): a bearing needs the heading "
+                        "of a rest")
+        seg.sightings[landmark.name] = landmark
+        events: list[Event] = []
+        if self._state == "fixed":
+            self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
+            self._emit_fix(run, seg, False, events)
+        return events, None
+
     def _emit_fix(self, run: _Run, seg: _Segment, final: bool, events) -> None:
         summary = seg.stats.summary()
         facts = StreamFacts(self._stream[0], run.rate_hz, self._stream[1], self._stream[2],
                             self._note, self._autopilot)
-        fix = estimate_fix(summary, self.settings, facts)
+        settings = self.settings
+        if seg.sightings:
+            named = {lm.name: lm for lm in settings.landmarks} | seg.sightings
+            settings = dataclasses.replace(settings, landmarks=tuple(named.values()))
+        fix = estimate_fix(summary, settings, facts)
         seg.fixes += 1
         self._counters.fixes += 1
         self.last_fix = fix

@@ -6,11 +6,12 @@ and epoch, and reports the best stream's fixes and a summary with each fix's GNS
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -18,16 +19,19 @@ import numpy as np
 from geographiclib.geodesic import Geodesic
 
 from companion.altitude import BaroLog, uses_barometer, with_altitude
-from companion.config import Config, pipeline_settings
+from companion.config import Config, nav_landmark, pipeline_settings
+from companion.files import read_small_file
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
 from companion.pipeline import FixUpdate, ImuBatch, sorted_median
 from companion.runner import StreamPipelines
+from companion.sighting import Sighting, SightingError, parse_sighting
 from companion.wire.heartbeat import armed_positions
 from companion.wire.reader import Counters, read_tlog_ahead
 
 GNSS_NAMES = frozenset({"GPS_RAW_INT", "GLOBAL_POSITION_INT"})
 WANTED = IMU_NAMES | GNSS_NAMES | {"PARAM_VALUE", "SCALED_PRESSURE", "HEARTBEAT"}
+SIGHTINGS_MAX_BYTES = 1 << 20
 
 
 @dataclasses.dataclass
@@ -187,13 +191,15 @@ class _Progress:
 
 def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
                observer: Callable[[StreamKey, int, ImuBatch | None, list[Any]], None] | None = None,
-               update_interval_s: float = math.inf) -> ReplayResult:
+               update_interval_s: float = math.inf, sightings: Sequence[Sighting] = ()) -> ReplayResult:
     """Replay a tlog; raises companion.wire.reader.TlogError when it cannot be read at all.
 
     observer(key, epoch, batch, events), if given, sees every IMU batch of every stream as it goes
     into its pipeline and the events it caused (batch None: the events of closing a boot's or the
     log's pipelines); update_interval_s
     (IMU seconds) gives it interim fixes too. The result holds each segment's final fix only.
+    sightings (each with its imu_time_s) are applied to every stream once its samples up to that
+    time are in, as the live service applies one when it arrives (Pipeline.add_sighting).
     """
     settings = pipeline_settings(cfg)
     settings = dataclasses.replace(settings, estimate=dataclasses.replace(
@@ -213,18 +219,44 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
             if isinstance(ev, FixUpdate) and ev.final:
                 finals.setdefault(key, []).append((epoch, ev.fix))
 
+    schedule = sorted((s for s in sightings if s.imu_time_s is not None), key=lambda s: s.imu_time_s)
+    due: dict[StreamKey, collections.deque[Sighting]] = {}
+    answers: dict[StreamKey, list[dict[str, Any]]] = {}
+
+    def feed(key: StreamKey, epoch: int, batch: ImuBatch) -> None:
+        fed = pipelines.feed(key, epoch, batch)
+        if fed.rebooted:
+            take(key, fed.closed_epoch, fed.closed_events)
+            if observer is not None:
+                observer(key, fed.closed_epoch, None, fed.closed_events)
+        take(key, epoch, fed.events)
+        if observer is not None:
+            observer(key, epoch, batch, fed.events)
+
+    def sight(key: StreamKey, epoch: int, s: Sighting) -> None:
+        pipe = pipelines.pipeline(key)
+        events, why = pipe.add_sighting(nav_landmark(s.landmark)) if pipe is not None else ([], "no IMU yet")
+        answers.setdefault(key, []).append(
+            {**s.to_dict(), "outcome": "refused" if why else "applied", "reason": why or ""})
+        take(key, epoch, events)
+        if observer is not None:
+            observer(key, epoch, None, events)
+
     def run(items) -> None:
         for key, epoch, batch in items:
             for t_s in armed.pop((key.message, key.sysid, key.compid), ()):
                 pipelines.note_armed(key, t_s)
-            fed = pipelines.feed(key, epoch, batch)
-            if fed.rebooted:
-                take(key, fed.closed_epoch, fed.closed_events)
-                if observer is not None:
-                    observer(key, fed.closed_epoch, None, fed.closed_events)
-            take(key, epoch, fed.events)
-            if observer is not None:
-                observer(key, epoch, batch, fed.events)
+            pending = due.setdefault(key, collections.deque(schedule))
+            t = batch.t_s
+            lo = 0
+            while pending and len(t) and pending[0].imu_time_s <= t[-1]:
+                hi = int(np.searchsorted(t, pending[0].imu_time_s, side="right"))
+                if hi > lo:  # the samples up to the sighting first, as live
+                    feed(key, epoch, _part(batch, lo, hi))
+                    lo = hi
+                sight(key, epoch, pending.popleft())
+            if lo < len(t):
+                feed(key, epoch, batch if lo == 0 else _part(batch, lo, len(t)))
 
     for batch in read_tlog_ahead(path, names=WANTED):
         counters.add(batch.counters)
@@ -251,7 +283,32 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
     summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss)
     done = pipelines.counters(chosen) if chosen is not None else None
     summary["pipeline"] = dataclasses.asdict(done) if done is not None else {}
+    if sightings:
+        summary["sightings"] = answers.get(chosen, []) if chosen is not None else []
     return ReplayResult([fix for _, fix in epochs_fixes], summary)
+
+
+def _part(batch: ImuBatch, lo: int, hi: int) -> ImuBatch:
+    """Samples lo..hi-1 of a batch, as a batch of the same stream."""
+    return dataclasses.replace(batch, t_s=batch.t_s[lo:hi], omega_b_rad_s=batch.omega_b_rad_s[lo:hi],
+                               f_b_m_s2=batch.f_b_m_s2[lo:hi])
+
+
+def load_sightings(path: str | Path, cfg: Config) -> list[Sighting]:
+    """A JSON-lines file of sightings, each with its imu_time_s; SightingError names the line."""
+    out = []
+    text = read_small_file(Path(path), SIGHTINGS_MAX_BYTES).decode("utf-8", "replace")
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            s = parse_sighting(line, cfg.landmark)
+        except SightingError as exc:
+            raise SightingError(f"{path}:{n}: {exc}") from None
+        if s.imu_time_s is None:
+            raise SightingError(f"{path}:{n}: sighting.imu_time_s: required in a replayed sighting")
+        out.append(s)
+    return out
 
 
 def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss) -> dict[str, Any]:

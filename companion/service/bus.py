@@ -18,6 +18,7 @@ import queue
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -77,6 +78,10 @@ class BusSettings:
         return f"{self.key_prefix}/status"
 
     @property
+    def sighting_key(self) -> str:
+        return f"{self.key_prefix}/sighting"
+
+    @property
     def service_tokens(self) -> str:
         """Liveliness key expression of the services on this prefix (one token per session)."""
         return f"{self.key_prefix}/service/*"
@@ -128,8 +133,11 @@ class FixBus:
     queryable on {prefix}/fix answers with the last fix at any time.
     """
 
-    def __init__(self, settings: BusSettings) -> None:
+    def __init__(self, settings: BusSettings, *, on_sighting: Callable[[bytes], None] | None = None) -> None:
+        """on_sighting, if given, subscribes {prefix}/sighting: it gets each payload's bytes, on
+        Zenoh's thread (hand them over; never block or raise there)."""
         self.settings = settings
+        self._on_sighting = on_sighting
         self._lock = threading.Lock()
         self._closing = threading.Event()
         self._opened = threading.Event()
@@ -262,6 +270,7 @@ class FixBus:
             session.liveliness().declare_token(own),
             session.liveliness().declare_subscriber(s.service_tokens, lambda smp: self._on_token(smp, own)),
             session.declare_queryable(s.fix_key, self._on_query),
+            *([session.declare_subscriber(s.sighting_key, self._sighting)] if self._on_sighting else []),
             pub_fix.declare_matching_listener(lambda st: self._on_matching(st, "fix")),
             pub_status.declare_matching_listener(lambda st: self._on_matching(st, "status")),
         ]
@@ -344,6 +353,12 @@ class FixBus:
 
     # --- zenoh callbacks (zenoh's own threads) ---------------------------------------------------
 
+    def _sighting(self, sample: Any) -> None:
+        try:
+            self._on_sighting(sample.payload.to_bytes())
+        except Exception as exc:  # Zenoh's thread: say it, never raise into it
+            log.warning("zenoh: a sighting could not be taken: %s", exc)
+
     def _on_query(self, query: Any) -> None:
         self.counters["queries"] += 1
         with self._lock:
@@ -363,6 +378,57 @@ class FixBus:
             payload = self._last_fix if which == "fix" else self._last_status
         if payload is not None:
             self._put(which, payload)
+
+
+# --- companion sight --------------------------------------------------------------------------
+
+
+def sight(settings: BusSettings, sighting: dict[str, Any], *, timeout_s: float = 5.0,
+          out: TextIO | None = None) -> int:
+    """Publish one sighting on {prefix}/sighting and print the service's answer (the entry of
+    its {prefix}/status "sightings" with our id) as one JSON line. 0 applied, 1 refused or no
+    answer within timeout_s (then one line on stderr says what to check)."""
+    import uuid
+
+    out = out if out is not None else sys.stdout
+    doc = {**sighting, "id": uuid.uuid4().hex[:16]}
+    answers: queue.Queue[dict[str, Any]] = queue.Queue()
+
+    def on_status(sample: Any) -> None:  # Zenoh's thread: decode, keep ours, never raise
+        with contextlib.suppress(ValueError, TypeError, AttributeError):
+            for a in json.loads(sample.payload.to_bytes()).get("sightings", []):
+                if isinstance(a, dict) and a.get("id") == doc["id"]:
+                    answers.put(a)
+
+    try:
+        session = zenoh.open(settings.zenoh_config())
+    except zenoh.ZError as exc:
+        print(f"companion sight: cannot open zenoh session: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 1
+    sub = None
+    try:
+        sub = session.declare_subscriber(settings.status_key, on_status)
+        deadline = time.monotonic() + timeout_s
+        payload = json.dumps(doc)
+        next_put = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_put:  # again until heard: a peer may join late
+                session.put(settings.sighting_key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+                next_put = time.monotonic() + 1.0
+            try:
+                answer = answers.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            print(json.dumps(answer), file=out)
+            return 0 if answer.get("outcome") == "applied" else 1
+        print(f"companion sight: no answer on {settings.status_key} within {timeout_s:g} s (is a service "
+              "running there with [zenoh] accept_sightings = true?)", file=sys.stderr)
+        return 1
+    finally:
+        if sub is not None:
+            with contextlib.suppress(zenoh.ZError):
+                sub.undeclare()
+        session.close()
 
 
 # --- companion listen --------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import logging
 import math
+import queue
 import signal
 import sys
 import threading
@@ -24,7 +25,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion import autopilot
 from companion.altitude import BaroLog, uses_barometer, with_altitude
-from companion.config import Config, pipeline_settings
+from companion.config import Config, nav_landmark, pipeline_settings
 from companion.fix import Fix
 from companion.imu import IMU_NAMES, ImuIngest, StreamKey, best_stream
 from companion.pipeline import (
@@ -41,6 +42,7 @@ from companion.service.inject import InjectEvent, Injector, InjectOutput, Inject
 from companion.service.link import AutopilotLink, LinkError, LinkSettings, MavlinkLink
 from companion.service.record import TlogRecorder
 from companion.service.statefile import StateFile
+from companion.sighting import SightingError, parse_sighting
 from companion.wire.heartbeat import MAV_MODE_FLAG_SAFETY_ARMED
 
 log = logging.getLogger(__name__)
@@ -61,6 +63,8 @@ PARAM_RETRY_S = 2.0
 # At start, the Zenoh session is given this long to open and look for another service on the
 # prefix (a peer session on loopback opens in ~5 ms; one that cannot open yet checks when it does).
 PREFIX_CHECK_S = 1.0
+SIGHTINGS_PER_STEP = 16  # taken per loop turn; the inbox holds SIGHTING_INBOX more
+SIGHTING_INBOX = 64
 BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
 HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
 REST_STATES = frozenset({"collecting", "fixed"})
@@ -122,6 +126,7 @@ class LiveService:
         self.cfg = cfg
         self._clock = clock
         self._observer = observer
+        self._sighting_inbox: queue.Queue[bytes] = queue.Queue(maxsize=SIGHTING_INBOX)
         self.recorder = (
             TlogRecorder(cfg.service.record_tlog, clock=clock)
             if cfg.service.record_tlog is not None and link is None
@@ -141,7 +146,8 @@ class LiveService:
             )
             self.injector = Injector(InjectSettings.from_config(cfg.inject, cfg.vehicle))
             if bus is None and cfg.zenoh.enabled:
-                bus = FixBus(BusSettings.from_config(cfg.zenoh))
+                bus = FixBus(BusSettings.from_config(cfg.zenoh),
+                             on_sighting=self._inbox_sighting if cfg.zenoh.accept_sightings else None)
         except (LinkError, BusError, ValueError) as exc:
             raise ServiceError(str(exc)) from None
         self.bus = bus
@@ -170,6 +176,7 @@ class LiveService:
         self.inject_events: collections.deque[dict[str, Any]] = collections.deque(maxlen=HISTORY)
         self.link_events: collections.deque[dict[str, Any]] = collections.deque(maxlen=HISTORY)
         self.statustexts: collections.deque[str] = collections.deque(maxlen=HISTORY)
+        self.sightings: collections.deque[dict[str, Any]] = collections.deque(maxlen=HISTORY)  # answers
         self.counters = {
             "loops": 0,
             "fixes": 0,
@@ -178,6 +185,9 @@ class LiveService:
             "send_failures": 0,
             "param_requests": 0,
             "reboots": 0,
+            "sightings_applied": 0,
+            "sightings_refused": 0,
+            "sightings_dropped": 0,
         }
 
     # --- lifecycle -------------------------------------------------------------------------------
@@ -242,6 +252,7 @@ class LiveService:
                 self._note_armed(bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED))
             if kind in INJECTOR_MESSAGES and self.imu_time_s is not None:
                 self._note_inject(self.injector.on_message(msg, self.imu_time_s))
+        self._take_sightings(now)
         self._inject_step()
         self._request_params(now)
         self._publish(now)
@@ -416,6 +427,47 @@ class LiveService:
             if self._observer is not None:
                 self._observer(e)
 
+    # --- sightings ({prefix}/sighting, [zenoh] accept_sightings) --------------------------------
+
+    def _inbox_sighting(self, payload: bytes) -> None:
+        """Zenoh's thread: hand the payload over (a full inbox drops it, counted)."""
+        try:
+            self._sighting_inbox.put_nowait(payload)
+        except queue.Full:
+            self.counters["sightings_dropped"] += 1
+
+    def _take_sightings(self, now: float) -> None:
+        """Apply what arrived to the current rest (companion.sighting), answer on the status."""
+        answered = False
+        for _ in range(SIGHTINGS_PER_STEP):
+            try:
+                payload = self._sighting_inbox.get_nowait()
+            except queue.Empty:
+                break
+            answer: dict[str, Any] = {"imu_time_s": self.imu_time_s}
+            try:
+                sighting = parse_sighting(payload, self.cfg.landmark)
+            except SightingError as exc:
+                answer.update(outcome="refused", reason=str(exc))
+            else:
+                if sighting.id is not None and any(a.get("id") == sighting.id for a in self.sightings):
+                    answered = True  # sent again until heard (companion sight): answered already
+                    continue
+                answer = {**sighting.to_dict(), **answer}
+                pipe = self.pipeline
+                events, why = (pipe.add_sighting(nav_landmark(sighting.landmark)) if pipe is not None
+                               else ([], "no IMU stream yet"))
+                answer.update(outcome="refused" if why else "applied", reason=why or "")
+                for ev in events:
+                    self._on_event(ev)
+            level = logging.INFO if answer["outcome"] == "applied" else logging.WARNING
+            log.log(level, "sighting %s: %s", answer["outcome"], json.dumps(answer, default=str))
+            self.sightings.append(answer)
+            self.counters[f"sightings_{answer['outcome']}"] += 1
+            answered = True
+        if answered:
+            self._publish_status(now)  # the sender waits for its answer there
+
     def _request_params(self, now: float) -> None:
         """PARAM_REQUEST_READ for the parameters that say whether the autopilot removed the Earth
         rate (companion.autopilot: ArduPilot's INS_GYR_CAL and offsets, PX4's EKF2_IMU_CTRL),
@@ -486,6 +538,7 @@ class LiveService:
             "link": link_status() if link_status is not None else {"state": self.link.state},
             "link_events": list(self.link_events),
             "autopilot_text": list(self.statustexts),
+            "sightings": list(self.sightings),
             "sensor_verdict": fix.sensor_verdict if fix is not None else "",
             "fix": None
             if fix is None
