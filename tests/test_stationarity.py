@@ -12,6 +12,7 @@ from helpers_sim import rest_scenario
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.detector_parts import Acquisition, NoiseModel, RestReference, RestStart
 from companion.settings import DetectorSettings
 from companion.stationarity import (
     ACCEL_QUANTUM_M_S2,
@@ -435,6 +436,139 @@ def test_array_path_matches_the_per_sample_path_over_long_rests(long_stream, cut
     assert trs == truth
 
 
+def short_rests(rate: float, seed: int):
+    """Two rests of 30 s (past MIN_BLOCK_TEST_BLOCKS blocks at 50 Hz), a jolt between them."""
+    rng = np.random.default_rng(seed)
+    n, m = int(30 * rate), int(2 * rate)
+    w = np.concatenate([rng.standard_normal((n, 3)) * 2e-5 + [4e-5, 3e-5, -5e-5],
+                        rng.standard_normal((m, 3)) * 0.05,
+                        rng.standard_normal((n, 3)) * 2e-5 + [4e-5, 3e-5, -5e-5]])
+    f = np.concatenate([rng.standard_normal((n, 3)) * 1e-3 + [0.1, -0.2, -9.8],
+                        rng.standard_normal((m, 3)) * 0.5 + [0.0, 0.0, -9.8],
+                        rng.standard_normal((n, 3)) * 1e-3 + [0.1, -0.2, -9.8]])
+    return w, f
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    ops=st.lists(st.tuples(st.sampled_from(["step", "process", "process", "resume", "restart"]),
+                           st.integers(1, 1200)), min_size=1, max_size=16),
+    faults=st.lists(st.tuples(st.integers(0, 3099), st.sampled_from(["saturate", "clip"])),
+                    max_size=4),
+    int16=st.booleans(),
+)
+def test_array_path_matches_the_per_sample_path_with_faults(ops, faults, int16):
+    """Any mix of step() and process() calls, with gaps (resume), restarts, saturated or clipped
+    samples, int16 or float fields: after every call the whole named state (snapshot) is that of
+    the per-sample reference fed the same samples one by one with the same resumes/restarts."""
+    w, f = short_rests(50.0, 9)
+    lsb = (1e-3, 9.80665e-3) if int16 else (0.0, 0.0)
+    if int16:
+        w, f = np.trunc(w / lsb[0]) * lsb[0], np.trunc(f / lsb[1]) * lsb[1]
+    for at, kind in faults:
+        if kind == "saturate":
+            w[at, 1] = 32.767
+        else:
+            f[at, 2] = 400.0
+    det, ref = detector(50.0, *lsb), detector(50.0, *lsb)
+    i = 0
+    for op, k in ops:
+        if op in ("resume", "restart"):
+            getattr(det, op)()
+            getattr(ref, op)()
+            continue
+        k = 1 if op == "step" else k
+        got = (run_steps(det, w[i:i + k], f[i:i + k]) if op == "step"
+               else det.process(w[i:i + k], f[i:i + k]))
+        assert got == run_steps(ref, w[i:i + k], f[i:i + k])
+        assert det.snapshot() == ref.snapshot(), (op, i, k)
+        i += k
+    trs = det.process(w[i:], f[i:])
+    assert trs == run_steps(ref, w[i:], f[i:]) and det.snapshot() == ref.snapshot()
+
+
+# ----------------------------------------------------------------------------- the parts
+
+
+def reference_blocks(rng, n):
+    """(n, 6) block means and variances of a rest in trapezoid units (gyro, then accel)."""
+    base = np.array([4e9, 3e9, -5e9, 1e11, -2e11, -9.8e12])
+    mu = base + rng.standard_normal((n, 6)) * np.array([1e6] * 3 + [1e8] * 3)
+    var = rng.uniform(0.5, 2.0, (n, 6)) * np.array([1e12] * 3 + [1e16] * 3)
+    return mu, var
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pre=st.integers(0, 260),
+    k=st.integers(1, 120),
+    done=st.integers(0, 120),
+    trim=st.sampled_from([0, 1, 4]),
+    window=st.sampled_from([8, 20, 70]),
+    seed=st.integers(0, 2**16),
+)
+def test_reference_update_many_is_k_updates(pre, k, done, trim, window, seed):
+    """RestReference.update_many + apply(done) leave the state of ``done`` scalar updates (the
+    reference), report the reference in force during each block, and return the block-test
+    weights the last of those updates returned; from any state (pending, ring wrapped or not,
+    around the exact recomputation every R commits)."""
+    rng = np.random.default_rng(seed)
+    noise = NoiseModel(5, 12, 0.0, 0.0)
+    mu0, var0 = reference_blocks(rng, pre + k)
+    r = mu0[0].tolist()
+    scalar = RestReference(trim, window, noise)
+    scalar.start(RestStart(r, (2 * var0[0]).tolist(), var0[0].tolist(), noise.floors(r)))
+    for j in range(pre):
+        scalar.update(mu0[j].tolist(), var0[j].tolist())
+    many, before = copy.deepcopy(scalar), scalar.snapshot()
+    mu, var = mu0[pre:], var0[pre:]
+    com = many.update_many(mu, var)
+    done = min(done, k)
+    weights = many.apply(com, done)
+    want = None
+    for j in range(k):
+        assert com.r_blk[j].tolist() == scalar.r and com.a_blk[j].tolist() == scalar.a
+        got = scalar.update(mu[j].tolist(), var[j].tolist())
+        if j < done:
+            want = got if got is not None else want
+        if j == done - 1:
+            assert many.snapshot() == scalar.snapshot()
+    assert weights == want
+    if done == 0:
+        assert many.snapshot() == before
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    k=st.integers(1, 40),
+    pre=st.integers(0, 5),
+    moves=st.lists(st.integers(0, 44), max_size=3),
+    seed=st.integers(0, 2**16),
+)
+def test_acquisition_skip_many_only_skips_what_update_rejects(k, pre, moves, seed):
+    """Acquisition.skip_many: every block it skips is one whose scalar update gives no rest, and
+    the settle ring is then the one those updates leave."""
+    rng = np.random.default_rng(seed)
+    cfg = DetectorConfig.for_rate(50.0, DURATIONS)
+    b = cfg.block_len
+    noise = NoiseModel(cfg.half_window, b, 0.0, 0.0)
+    x = rng.standard_normal((6, pre + k, b)) * 1e6 + np.array([4e9, 3e9, -5e9, 1e11, -2e11, -9.8e12])[
+        :, None, None]
+    for blk in moves:  # a block of motion somewhere
+        x[:, blk % (pre + k), :] += np.linspace(0.0, 3e10, b)
+    y = x.astype(np.int64)
+    forced = rng.random(pre + k) < 0.05
+    scalar = Acquisition(cfg, noise)
+    for j in range(pre):
+        scalar.update(*block_moments(y[:, j, :]), bool(forced[j]))
+    many = copy.deepcopy(scalar)
+    mean, var, var_line = block_moments_many(y[:, pre:, :])
+    done = many.skip_many(y[:, pre:, :], mean, var, var_line, forced[pre:])
+    for j in range(pre, pre + done):
+        assert scalar.update(*block_moments(y[:, j, :]), bool(forced[j])) is None
+    assert many.snapshot() == scalar.snapshot()
+
+
 def grazing(det, w, f, push):
     """The smallest push (m/s^2) that the per-sample path calls motion, to 1e-7 relative."""
     def moves(x):
@@ -462,7 +596,7 @@ def test_decisions_at_the_threshold_agree_bit_for_bit(long_stream, at, pattern, 
     w, f = w[:at + 200], f[:at + 200]
     det = detector(50.0)
     run_steps(det, w[:at], f[:at])
-    assert det.state == "rest" and len(det._ring) == det.cfg.reference_blocks
+    assert det.state == "rest" and len(det.reference.ring) == det.cfg.reference_blocks
     push = np.zeros((200, 3))
     push[:len(pattern), 0] = pattern
     lo, hi = grazing(det, w[at:], f[at:], push)
@@ -473,7 +607,7 @@ def test_decisions_at_the_threshold_agree_bit_for_bit(long_stream, at, pattern, 
         assert ("motion" in [tr.kind for tr in trs[1:]]) == motion
         assert trs == run_steps(detector(50.0), w, fx)
     # which test decided: the block test reports the last sample of a block
-    index = trs[1].index - det._first_valid + 1
+    index = trs[1].index - det.snapshot()["first_valid"] + 1
     assert (index % det.cfg.block_len == 0) == by_block_test
 
 
