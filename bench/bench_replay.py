@@ -73,8 +73,11 @@ def replay_process(path: Path, tree: Path | None = None) -> tuple[float, float]:
     cmd = [sys.executable, "-c", _CHILD, "replay", str(path), "--config", str(path.with_suffix(".toml")),
            "--json", "--no-progress"]
     env = ENV if tree is None else {**ENV, "PYTHONPATH": str(tree)}
+    # `python -c` puts the working directory first on sys.path: run the child in the tree it
+    # measures, so that the repository's own companion/ never shadows the baseline's.
+    cwd = tree if tree is not None else REPO
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True, cwd=cwd)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"companion replay failed with {proc.returncode}: {proc.stderr[-500:]}")
