@@ -67,11 +67,18 @@ def fit_ar(x: np.ndarray, order: int = AR_ORDER) -> np.ndarray | None:
     return coef if np.isfinite(coef).all() else None
 
 
-def interpolate(x: np.ndarray, missing: np.ndarray, coef: np.ndarray) -> np.ndarray:
+def interpolate(x: np.ndarray, missing: np.ndarray, coef: np.ndarray, *,
+                local_level: bool = False) -> np.ndarray:
     """x (n, ch) with the rows ``missing`` (bool (n,)) unknown: those rows set to the values that
     minimise sum_k e_k^2, e_k = x_k - c_0 - sum_i c_i x_(k-i), over k = p .. n-1 (Janssen et al.
     1986, eq. 6), all channels at once through the normal equations. There must be at least as
-    many residuals as unknowns."""
+    many residuals as unknowns (one more with local_level).
+
+    local_level: c_0 is an unknown too, solved with the missing rows, instead of the fitted
+    one. The fitted constant holds the level of the stream the model was fitted on, up to
+    FIT_S before: right after a turn or a braking (a level that still settles) it pulled the
+    fills towards that old level, by 6e-3 rad/s on a gyro at rest, 80x the Earth rate. The level
+    of the window itself is what the fills must follow; exact data stay exactly filled."""
     n, nch = x.shape
     p = coef.shape[0] - 1
     idx = np.flatnonzero(missing)
@@ -81,17 +88,21 @@ def interpolate(x: np.ndarray, missing: np.ndarray, coef: np.ndarray) -> np.ndar
     a = -coef.copy()  # e_k = sum_i a_i x_(k-i) + a_0 ... with a_0 = 1 on x_k, and the constant
     a[0] = 1.0
     x0 = np.where(missing[:, None], 0.0, x)
-    r = -coef[0] + sum(a[i] * x0[p - i:n - i] for i in range(p + 1))  # residuals, unknowns at 0
+    r = sum(a[i] * x0[p - i:n - i] for i in range(p + 1))  # residuals, unknowns at 0
+    if not local_level:
+        r = r - coef[0]
     lag = np.arange(p, n)[:, None] - idx[None, :]  # (n - p, L): which a_i multiplies unknown j
     inside = (lag >= 0) & (lag <= p)
     design = np.where(inside[:, :, None], a[np.clip(lag, 0, p)], 0.0).transpose(2, 0, 1)  # (ch, k, L)
+    if local_level:  # d e_k / d c_0 = -1: one more unknown per channel
+        design = np.concatenate([design, np.full((nch, n - p, 1), -1.0)], axis=2)
     gram = design.transpose(0, 2, 1) @ design
     rhs = design.transpose(0, 2, 1) @ r.T[:, :, None]
     try:
         sol = np.linalg.solve(gram, -rhs)[:, :, 0]
     except np.linalg.LinAlgError:
         sol = np.stack([np.linalg.lstsq(design[c], -r[:, c], rcond=None)[0] for c in range(nch)])
-    out[idx] = sol.T
+    out[idx] = sol[:, :idx.size].T
     return out
 
 
@@ -209,7 +220,8 @@ class GapFiller:
             else:  # a full context (push() made sure), at least as many residuals as unknowns
                 window = np.concatenate([ctx, xs])
                 miss = np.concatenate([np.zeros(ctx.shape[0], bool), ~real])
-                filled = interpolate(np.where(miss[:, None], 0.0, window), miss, self.coef)[ctx.shape[0]:]
+                filled = interpolate(np.where(miss[:, None], 0.0, window), miss, self.coef,
+                                     local_level=True)[ctx.shape[0]:]
         if not np.isfinite(filled).all():  # then the last sample that arrived stands in
             filled = _hold(xs, real)
         xs = filled

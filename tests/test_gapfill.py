@@ -125,3 +125,37 @@ def test_readings_beyond_any_sensor_never_make_a_fill_non_finite():
     _, xm, _, _, _ = filler.feed(t[keep], x[keep])
     tail = [r[1] for r in filler.flush()]
     assert np.isfinite(xm).all() and np.isfinite(tail).all() and filler.filled == 5
+
+
+def test_fills_follow_a_level_that_settles_not_the_level_the_model_was_fitted_on():
+    """A turn ending as a rest begins: the yaw rate settles from 0.3 rad/s to the Earth rate, and
+    samples are lost in the tail. The model fitted on the turn (FIT_S before) knows the old level;
+    the fills must follow the samples around them (seen live: 6e-3 rad/s off, 80x the Earth rate,
+    and a latitude 0.4 deg off at 3 % loss)."""
+    rate = 50.0
+    rng = np.random.default_rng(7)
+    t = 5.0 + np.arange(int(12 * rate)) / rate
+    level = np.where(t < 8.0, 0.3, 7e-5 + 0.3 * np.exp(-np.clip(t - 8.0, 0, None) / 0.4))
+    x = np.zeros((t.size, 6))
+    x[:, 2] = level
+    x[:, 5] = -9.81
+    x += 6e-7 * rng.standard_normal(x.shape)
+    lost = np.zeros(t.size, bool)
+    lost[np.flatnonzero(t > 8.3)[::15]] = True  # one in 15 lost, from 0.3 s into the settling
+    filler = GapFiller(1.0 / rate)
+    _, xm, real, _, gap = filler.feed(t[~lost], x[~lost])
+    tail = filler.flush()
+    xm = np.concatenate([xm, [r[1] for r in tail]]) if tail else xm
+    real = np.concatenate([real, [r[2] for r in tail]])
+    assert gap is None and (real == ~lost).all()
+    err = np.abs(xm[lost, 2] - x[lost, 2])
+    late = t[lost] > 10.0  # once the level moved by less than 1e-3 rad/s per sample
+    assert err[late].max() < 2e-5, err[late].max()  # the noise and the curvature, not the old level
+    # the fitted constant alone (the former fill) is far off on the same window
+    ctx = np.where(lost[:, None], 0.0, x)
+    coef = fit_ar(x[(t > 6.0) & (t < 8.1)])
+    j = int(np.flatnonzero(lost & (t > 10.0))[0])
+    w = slice(j - 12, j + 13)
+    old = interpolate(ctx[w], lost[w], coef)[12, 2]
+    new = interpolate(ctx[w], lost[w], coef, local_level=True)[12, 2]
+    assert abs(old - x[j, 2]) > 10 * abs(new - x[j, 2]), (old - x[j, 2], new - x[j, 2])

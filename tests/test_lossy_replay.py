@@ -127,3 +127,36 @@ def test_an_outage_with_arming_reported_in_it_ends_the_rest(intact, tmp_path):
     assert first.t_end_s <= lo * 1e-6 + to_imu_s + 0.01  # the samples before the outage only
     assert second.t_start_s >= hi * 1e-6 + to_imu_s  # and a new rest after it
     # without the arming, the same outage is bridged (test_a_degraded_link_gives_the_intact_fix)
+
+
+# The samples a 3 % lossy relay lost in a live run (tests/test_sighting.py, PX4 personality) from a
+# 50 Hz log whose taxi ends in a turn: the fills around the end of the turn followed the level the
+# model was fitted on, the rest began on them 0.24 s early, and the latitude came out 0.41 deg off
+# with a 48 km 1-sigma (intact: 2.1 km). Kept as it was found.
+RELAY_LOSSES_S = (5.22, 6.54, 7.18, 8.98, 9.0, 9.16, 9.5, 9.84, 11.1, 11.48, 11.74, 11.76, 13.06, 13.6, 13.88,
+                  14.84, 14.86, 15.18, 15.54, 16.02, 17.6, 17.88, 18.2, 18.26, 18.32, 19.22, 20.42, 22.46,
+                  23.56, 24.76, 26.34, 26.48, 26.84, 27.24, 27.84, 29.32, 29.58, 29.68, 31.4, 31.54, 31.66,
+                  32.52, 32.66)
+
+
+def test_samples_lost_as_a_turn_ends_in_a_rest_leave_the_fix_alone(tmp_path):
+    from helpers_live import simulate_rest
+
+    from companion.config import parse_config
+
+    _, base = simulate_rest(tmp_path / "rest.tlog")
+    base.pop("landmark")
+    base["estimate"] = {"min_rest_s": 10.0}
+    cfg = parse_config(base)
+    lost = {round(t * 1e6) for t in RELAY_LOSSES_S}
+    records = dg.split_records((tmp_path / "rest.tlog").read_bytes())
+    arrays = [r for r in records
+              if not (dg.frame_name(r[1]) == "HIGHRES_IMU" and int.from_bytes(r[1][10:18], "little") in lost)]
+    assert len(records) - len(arrays) == len(lost)
+    bad = tmp_path / "relay.tlog"
+    bad.write_bytes(dg.join_records(arrays))
+    (ref,) = replay_log(tmp_path / "rest.tlog", cfg).fixes[-1:]
+    (fix,) = replay_log(bad, cfg).fixes[-1:]
+    assert abs(fix.lat_deg - ref.lat_deg) <= 0.5 * ref.sigma_lat_deg, (fix.lat_deg, ref.lat_deg)
+    assert fix.sigma_north_m <= 1.2 * ref.sigma_north_m
+    assert abs(fix.t_start_s - ref.t_start_s) <= 0.5
