@@ -33,6 +33,7 @@ class Sighting:
     landmark: LandmarkConfig  # the landmark with this sighting's bearing (and range)
     id: str | None = None  # the sender's, echoed in the answer
     imu_time_s: float | None = None  # replay files: when to apply it (IMU clock)
+    new: bool = False  # a landmark not in the config: its position travels with the sighting
 
     def to_dict(self) -> dict[str, Any]:
         lm = self.landmark
@@ -40,6 +41,8 @@ class Sighting:
                              "sigma_bearing_deg": lm.sigma_bearing_deg}
         if lm.range_m is not None:
             d.update(range_m=lm.range_m, sigma_range_m=lm.sigma_range_m)
+        if self.new:
+            d.update({k: getattr(lm, k) for k in _POSITION if getattr(lm, k) is not None})
         if self.id is not None:
             d["id"] = self.id
         if self.imu_time_s is not None:
@@ -104,4 +107,4 @@ def parse_sighting(payload: bytes | str | dict, configured: Sequence[LandmarkCon
         lm = landmark_config(table, "sighting")
     except ConfigError as exc:
         raise SightingError(str(exc)) from None
-    return Sighting(lm, sid, None if t is None else float(t))
+    return Sighting(lm, sid, None if t is None else float(t), new=name not in known)

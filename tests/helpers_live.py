@@ -88,13 +88,14 @@ def live_config(base: dict, udp_port: int, **sections: dict) -> Config:
 
 def run_live(
     tlog: Path, make_config: Callable[[int], Config], *emulator_args: str, relay: dict | None = None,
-    on_start: Callable[[], Any] | None = None, speed: float = SPEED,
+    on_start: Callable[[], Any] | None = None, speed: float = SPEED, events: list[Any] | None = None,
 ) -> tuple[list[Any], int]:
     """run_service in a thread, the emulator replaying tlog at SPEED to it (through a LossyRelay
     with these arguments, if given; on_start() called first, once the service listens); after the
-    log ends the service is stopped. Returns (every event the service observed, its exit code)."""
+    log ends the service is stopped. Returns (every event the service observed, its exit code);
+    `events`, if given, is the list they go into as they happen (a test may watch it)."""
     port = free_udp_port()
-    events: list[Any] = []
+    events = [] if events is None else events
     stop = threading.Event()
     result: list[Any] = []
 
