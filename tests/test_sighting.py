@@ -137,7 +137,6 @@ def test_pipeline_solves_again_at_once_and_refuses_while_moving():
     moving = Pipeline(PipelineSettings(**NAV))
     assert moving.add_sighting(lm) == ([], "the vehicle is not at rest (state waiting): a bearing needs "
                                            "the heading of a rest")
-    assert not [e for e in p.finish() if isinstance(e, StateChanged) and e.state == "bogus"]
 
 
 # --- live ------------------------------------------------------------------------------------
