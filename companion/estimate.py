@@ -20,6 +20,7 @@ from companion.nav.constants import (
     WGS84_A_M,
 )
 from companion.nav.fusion import FusedFix, rest_time_to_sigma_s, solve_fused
+from companion.nav.multiposition import MultiPosition
 from companion.segment import SegmentSummary
 from companion.settings import PipelineSettings
 
@@ -203,11 +204,20 @@ def _time_to_valid_s(fused: FusedFix, summary: SegmentSummary, cov_w: np.ndarray
     return max(t_sigma, settings.estimate.min_rest_s - summary.duration_s, 0.0)
 
 
-def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts) -> Fix:
+def _aligned(alignment: MultiPosition | None) -> tuple[float, float, np.ndarray] | None:
+    if alignment is None:
+        return None
+    return alignment.lat_rad, alignment.heading_rad, alignment.cov_lat_heading
+
+
+def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts, *,
+                 alignment: MultiPosition | None = None) -> Fix:
     """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ').
 
     The position is one least-squares fix from the gyrocompass and every configured landmark's
-    bearing and range (companion.nav.fusion); ``time_to_valid_s`` says how much longer to wait."""
+    bearing and range (companion.nav.fusion); ``time_to_valid_s`` says how much longer to wait.
+    ``alignment``: this rest joined to earlier ones at other headings (companion.nav.multiposition):
+    its latitude and heading replace this rest's gyrocompass; the fix says "two-position"."""
     cov_w, cov_f = measurement_covariances(summary, settings, stream)
     reasons, waiting_helps = _sensor_reasons(summary, settings, stream, cov_w)
     if not rest_long_enough(summary.duration_s, settings.estimate.min_rest_s):
@@ -217,7 +227,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
     try:
         fused = solve_fused(summary.omega_b_rad_s, summary.f_b_m_s2, cov_w, cov_f, settings.landmarks,
                             lat_method=settings.estimate.lat_method, lon_method=settings.estimate.lon_method,
-                            vehicle_alt_m=settings.alt_m)
+                            vehicle_alt_m=settings.alt_m, aligned=_aligned(alignment))
     except ValueError as exc:
         reasons.append(f"no fix: {exc}")
         waiting_helps = False
@@ -268,7 +278,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         reason="; ".join(reasons),
         sensor_verdict=sensor_verdict(settings, stream),
         landmarks_used=list(fused.landmarks_used) if fused is not None else [],
-        alignment="one-position",
+        alignment="one-position" if alignment is None else "two-position",
         time_to_valid_s=time_to_valid,
         notes="; ".join(sol.problems) if sol is not None and sol.landmark is not None else "",
     )

@@ -16,19 +16,24 @@ refined fix (companion.estimate) is emitted, and a final one when the rest ends.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from companion.estimate import StreamFacts, estimate_fix, rest_long_enough
+from companion.estimate import StreamFacts, estimate_fix, gyro_bias_rad_s, rest_long_enough
 from companion.fix import Fix
 from companion.gapfill import GapFiller
 from companion.nav import Landmark
+from companion.nav.constants import EARTH_RATE_RAD_S
+from companion.nav.multiposition import MIN_TURN_RAD, MultiPosition, Position, solve_positions
 from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
 from companion.settings import PipelineSettings
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
+from companion.turn import GyroIntegrator
 
 RATE_SAMPLES = 17  # the sample period is the median of the first 16 intervals of a run
 SCALAR_BATCH_MAX = 48  # batches up to this size take the per-sample path (no numpy overhead)
@@ -37,6 +42,10 @@ LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks 
 # chance and end it anyway (per outage; a false alarm only starts a new rest).
 OUTAGE_FALSE_ALARM = 1e-3
 ARMED_REPORTS_KEPT = 64  # arming reports remembered for the outage tests (live: one a second)
+# Multi-position alignment (companion.nav.multiposition): the earlier rests of a run kept, and how
+# old (IMU seconds between the rests' acquisitions) one may be: the gyro bias must not have moved.
+MAX_POSITIONS = 4
+MAX_POSITION_AGE_S = 3600.0
 
 
 def sorted_median(values: np.ndarray) -> float:
@@ -350,7 +359,8 @@ class _Rows:
 
 class _Segment:
     __slots__ = ("armed", "armed_t", "base_thr", "breaks", "check", "fifo", "first_used", "fixes",
-                 "last_t", "n_rest", "next_thr", "onset_t", "sightings", "stats", "transferred")
+                 "last_t", "n_rest", "next_thr", "onset_t", "sightings", "stats", "transferred",
+                 "turn_ref")
 
     def __init__(self, stats: PiecewiseStats, first_used: int, onset_t: float):
         self.stats = stats
@@ -368,6 +378,15 @@ class _Segment:
         self.check: _OutageCheck | None = None  # an outage whose test is pending
         self.breaks: deque[int] = deque()  # rest indices where the stream stopped (gaps)
         self.sightings: dict[str, Landmark] = {}  # taken during this rest (add_sighting), by name
+        self.turn_ref: tuple[float, np.ndarray] | None = None  # integrated (s, attitude) at acquisition
+
+
+class _Position(NamedTuple):
+    """A finished rest kept for a multi-position alignment with the next ones of the run."""
+
+    summary: SegmentSummary
+    cov_omega_rad2_s2: np.ndarray  # the data's (no bias floor)
+    turn_ref: tuple[float, np.ndarray]
 
 
 class _OutageCheck:
@@ -406,6 +425,8 @@ class _Run:
         self.filler = GapFiller(self.period_s)
         self.n = 0  # rows given to the detector
         self.recent = _Rows()
+        self.turn = GyroIntegrator()  # every row the detector sees: the turns between rests
+        self.positions: list[_Position] = []  # earlier rests of this run, for multi-position
         self.seg: _Segment | None = None
 
 
@@ -585,6 +606,7 @@ class Pipeline:
         idx = run.n
         run.n = idx + 1
         tr = run.detector.step(w0, w1, w2, f0, f1, f2)
+        run.turn.push(ti, w0, w1, w2)
         row = (ti, w0, w1, w2, f0, f1, f2, 1.0 if real else 0.0)
         seg = run.seg
         if tr is None:
@@ -645,6 +667,9 @@ class Pipeline:
             self._break(t_next, backwards, events)
             return False
         run.detector.resume()  # its low-pass must not join the two sides
+        run.turn.resume()  # nothing is integrated across the gap: neither rotation nor time
+        if seg is None:  # a turn in it was not seen: the rests before cannot be joined to the next
+            run.positions = []
         if seg is not None:
             seg.breaks.append(seg.n_rest)  # nor may the statistics' tapers
         if dt <= s.settle_s:
@@ -765,8 +790,11 @@ class Pipeline:
         transitions = run.detector.process(w[p:j], f[p:j])
         run.n = base + (j - p)
         pos = p
+        turned = p  # rows given to the turn integrator: up to each transition first
         for tr in transitions:
             k = p + (tr.index - base)
+            run.turn.feed(t[turned:k + 1], w[turned:k + 1])
+            turned = k + 1
             if tr.kind == "motion":
                 if k > pos:
                     self._rest_rows(run, t, w, f, pos, k, base + (pos - p), events, real)
@@ -775,6 +803,7 @@ class Pipeline:
             self._transition(run, tr, float(t[k]), tr.index,
                              lambda q, k=k: q.push(t, w, f, k, k + 1, real), events, routed=True)
             pos = k + 1
+        run.turn.feed(t[turned:j], w[turned:j])
         if j > pos:
             if run.seg is not None:
                 self._rest_rows(run, t, w, f, pos, j, base + (pos - p), events, real)
@@ -809,6 +838,7 @@ class Pipeline:
                                                     sample_period_s=run.period_s,
                                                     max_blocks=self.settings.estimate.batch_max_blocks))
         seg = _Segment(stats, tr.onset_index + run.trim, onset_t)
+        seg.turn_ref = run.turn.reference()
         run.seg = seg
         run.recent = _Rows()
         self._set_state("collecting", tk, events)
@@ -904,6 +934,39 @@ class Pipeline:
             if j < ts.shape[0]:
                 seg.armed, seg.armed_t = seg.transferred + j, float(ts[j])
 
+    def _position(self, summary: SegmentSummary, turn_ref: tuple[float, np.ndarray]) -> _Position:
+        """A rest for the alignment: its data covariance (no bias floor: the alignment estimates
+        the bias), the int16 truncation of the field included as the estimator takes it."""
+        lsb2 = self._stream[1] ** 2 / 3.0
+        return _Position(summary, summary.cov_omega_rad2_s2 + lsb2 * np.eye(3), turn_ref)
+
+    def _alignment(self, run: _Run, seg: _Segment, summary: SegmentSummary) -> MultiPosition | None:
+        """The earlier rests of this run joined to this one (companion.nav.multiposition), when one
+        of them is at least MIN_TURN_RAD away in heading, as the gyro measured the turn; else None."""
+        if not run.positions or seg.turn_ref is None or not self.settings.estimate.multi_position:
+            return None
+        bias = gyro_bias_rad_s(self.settings)
+        if not bias < EARTH_RATE_RAD_S:  # a gyro that sees no Earth rate through its bias: nothing to join
+            return None
+        t_ref, c_ref = seg.turn_ref
+        recent = [q for q in run.positions if t_ref - q.turn_ref[0] <= MAX_POSITION_AGE_S]
+        if not recent:
+            return None
+        rests = [*recent, self._position(summary, seg.turn_ref)]
+        turns = [abs(math.atan2(r[1, 0], r[0, 0])) for r in (q.turn_ref[1].T @ c_ref for q in recent)]
+        if max(turns) < MIN_TURN_RAD:
+            return None
+        first = rests[0]
+        positions = [Position(first.summary.omega_b_rad_s, first.summary.f_b_m_s2, first.cov_omega_rad2_s2)]
+        for prev, cur in itertools.pairwise(rests):  # each with the rotation measured since the last
+            rotation = prev.turn_ref[1].T @ cur.turn_ref[1]
+            positions.append(Position(cur.summary.omega_b_rad_s, cur.summary.f_b_m_s2, cur.cov_omega_rad2_s2,
+                                      rotation, cur.turn_ref[0] - prev.turn_ref[0]))
+        try:
+            return solve_positions(positions, bias, lat_method=self.settings.estimate.lat_method)
+        except (ValueError, np.linalg.LinAlgError):
+            return None
+
     def add_sighting(self, landmark: Landmark) -> tuple[list[Event], str | None]:
         """A landmark sighted during the current rest (its bearing relative to this rest's heading):
         it joins the configured landmarks (replacing one of the same name) for every fix of this
@@ -929,7 +992,7 @@ class Pipeline:
         if seg.sightings:
             named = {lm.name: lm for lm in settings.landmarks} | seg.sightings
             settings = dataclasses.replace(settings, landmarks=tuple(named.values()))
-        fix = estimate_fix(summary, settings, facts)
+        fix = estimate_fix(summary, settings, facts, alignment=self._alignment(run, seg, summary))
         seg.fixes += 1
         self._counters.fixes += 1
         self.last_fix = fix
@@ -946,6 +1009,9 @@ class Pipeline:
         if stats.n >= 2 and rest_long_enough(stats.t_last_s - stats.t_first_s,
                                              self.settings.estimate.min_rest_s):
             self._emit_fix(run, seg, True, events)
+            if seg.turn_ref is not None and cause == "motion":  # a rest the next ones can turn from
+                kept = [*run.positions, self._position(stats.summary(), seg.turn_ref)]
+                run.positions = kept[-MAX_POSITIONS:]
         self._counters.segments += 1
         events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n_real,
                                    cause))  # the samples that arrived, as Fix.samples counts them

@@ -67,6 +67,8 @@ class EstimateSettings:
     batch_block_s: float = spec(
         2.0, lo=0.01, hi=3600.0, doc="hop between the Hann humps of the batch-means covariance, s")
     batch_max_blocks: int = spec(64, lo=16, hi=100000, doc="block means kept before neighbours merge (even)")
+    multi_position: bool = spec(True, doc="join a rest to the earlier ones of the run at other headings "
+                                "(a turn between them): the horizontal gyro bias comes out")
 
     def __post_init__(self) -> None:
         check_ranges(self, "estimate")

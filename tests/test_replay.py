@@ -173,6 +173,32 @@ def test_px4_logs_bias_subtraction_is_read_from_the_log_and_said_in_px4_terms(tm
     assert abs(north) < 4 * off.sigma_north_m and abs(dh) < 4 * off.sigma_heading_deg
 
 
+@pytest.mark.parametrize("turn_deg", [180.0, 20.0])
+def test_two_positions_remove_the_horizontal_gyro_bias(tmp_path, turn_deg):
+    """Two rests of 5 min joined by a turn about the vertical, a bias-dominated gyro (0.02 deg/h,
+    ARW 0.0003 deg/sqrt(h)): the second rest's heading error at most 0.3x its one-position error
+    and within 4 sigma; a turn of 20 deg adds too little and the fix stays one-position."""
+    path, cfg_path, truth = simulate(
+        tmp_path, "two", "--grade", "navigation", "--gyro-bias-deg-h", "0.02", "--gyro-arw-deg-rth", "0.0003",
+        "--duration", "600", "--turn", str(turn_deg), "--rate", "50", "--taxi", "5", "--drive-off", "5",
+        "--seed", "2", "--lat", "50", "--heading", "30")  # fmt: skip
+    one = replay(path, cfg_path, estimate={"multi_position": False}).fixes
+    two = replay(path, cfg_path).fixes
+    assert [f.alignment for f in one] == ["one-position"] * 2
+    if turn_deg < 60:
+        assert [f.alignment for f in two] == ["one-position"] * 2
+        return
+    assert [f.alignment for f in two] == ["one-position", "two-position"]
+    true_heading = truth["scenario"]["heading_deg"] + turn_deg
+    err_one = abs((one[1].heading_deg - true_heading + 180) % 360 - 180)
+    err_two = abs((two[1].heading_deg - true_heading + 180) % 360 - 180)
+    assert err_two <= 0.3 * err_one and err_two <= 4 * two[1].sigma_heading_deg, (err_one, err_two)
+    assert two[1].sigma_heading_deg < 0.3 * one[1].sigma_heading_deg  # the sigma says so too
+    # the vertical bias stays in the latitude: its sigma shrinks far less than the heading's
+    assert two[1].sigma_lat_deg > 0.5 * one[1].sigma_lat_deg
+    assert abs(two[1].lat_deg - truth["scenario"]["lat_deg"]) <= 4 * two[1].sigma_lat_deg
+
+
 def test_bundled_sample_against_its_truth():
     result = replay_log(SAMPLE, load_config(ROOT / "configs" / "sample.toml"))
     truth = json.loads(SAMPLE.with_suffix(".truth.json").read_text())

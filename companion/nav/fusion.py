@@ -420,6 +420,7 @@ def solve_fused(
     lon_method: str = "geodesic",
     vehicle_alt_m: float | None = None,
     w_critical: float = W_TEST_CRITICAL,
+    aligned: tuple[float, float, np.ndarray] | None = None,
 ) -> FusedFix:
     """The least-squares fix over (lat, lon, heading, roll, pitch) from the gyrocompass and every
     landmark's bearing and range, with its full 5x5 covariance.
@@ -432,6 +433,9 @@ def solve_fused(
     latitude parallel, too few observations) gives no longitude and says why in words.
     ``lon_method`` other than "geodesic" (the paper's rhumb forms) applies to one unranged landmark:
     that case is solved by solve_fix; anything more is fused on the geodesic model.
+    ``aligned``: (lat, heading, their 2x2 covariance) from a multi-position alignment
+    (companion.nav.multiposition) instead of this rest's gyrocompass; roll and pitch, and their
+    covariance, stay this rest's (the alignment levels each rest by its own accelerometers).
     """
     w = vector3("omega_b_rad_s", omega_b_rad_s)
     f = vector3("f_b_m_s2", f_b_m_s2)
@@ -446,10 +450,15 @@ def solve_fused(
     lat, heading, roll, pitch = _attitude_state(np.concatenate([w, f]), lat_method)
     j_att = attitude_jacobian(w, f, lat_method)
     p4 = j_att @ c_x @ j_att.T
+    if aligned is not None:
+        lat, heading = float(aligned[0]), float(aligned[1])
+        p4[:2, :] = 0.0
+        p4[:, :2] = 0.0
+        p4[:2, :2] = covariance("aligned covariance", aligned[2], 2)
     prior = np.array([lat, heading, roll, pitch])
     empty = Linearization(j_att, np.zeros((0, 5)), np.zeros(0), lat)
 
-    if lon_method != "geodesic" and len(lms) == 1 and lms[0].range_m is None:
+    if lon_method != "geodesic" and len(lms) == 1 and lms[0].range_m is None and aligned is None:
         sol = solve_fix(w, f, c_x[:3, :3], c_x[3:, 3:], lms, lat_method=lat_method, lon_method=lon_method)
         if sol.landmark is None:
             return FusedFix(sol, (), (), (), empty, lon_method, 0)

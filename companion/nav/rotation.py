@@ -32,3 +32,18 @@ def euler_from_dcm(c_bn: np.ndarray) -> tuple[float, float, float]:
         yaw += 2.0 * np.pi
     # -1e-17 + 2 pi rounds to 2 pi: keep the promise of [0, 2 pi).
     return roll, pitch, 0.0 if yaw >= 2.0 * np.pi else yaw
+
+
+def rodrigues(theta: np.ndarray) -> np.ndarray:
+    """(m, 3) rotation vectors -> (m, 3, 3) rotation matrices Exp([theta]x): Rodrigues' formula
+    (T&W eq. 11.11), its series near zero."""
+    a = np.linalg.norm(theta, axis=1)
+    small = a < 1e-8
+    safe = np.where(small, 1.0, a)
+    s = np.where(small, 1.0 - a**2 / 6.0, np.sin(a) / safe)
+    c = np.where(small, 0.5 - a**2 / 24.0, (1.0 - np.cos(a)) / safe**2)
+    k = np.zeros((theta.shape[0], 3, 3))
+    k[:, 0, 1], k[:, 0, 2] = -theta[:, 2], theta[:, 1]
+    k[:, 1, 0], k[:, 1, 2] = theta[:, 2], -theta[:, 0]
+    k[:, 2, 0], k[:, 2, 1] = -theta[:, 1], theta[:, 0]
+    return np.eye(3) + s[:, None, None] * k + c[:, None, None] * (k @ k)
