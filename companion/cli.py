@@ -40,6 +40,18 @@ def _parser() -> argparse.ArgumentParser:
                    "(default: the number of cores)")
     r.add_argument("--csv", help="several logs: also write the table (a row per log) to this CSV file")
 
+    rep = sub.add_parser("report", help="an HTML report of a log: timeline, convergence, map, Allan "
+                         "deviation")
+    rep.add_argument("log", nargs="+", help="the .tlog file; several, directories or globs give one page per "
+                     "log and an index.html")
+    rep.add_argument("--config", help="TOML configuration (default: built-in defaults)")
+    rep.add_argument("--out", help="the HTML page (default report.html); with several logs a directory "
+                     "(default reports/) for their pages and index.html")
+    rep.add_argument("--png", metavar="DIR", help="also (or, without --out, only) write the figures as PNG "
+                     "files in DIR (one subdirectory per log with several logs)")
+    rep.add_argument("--update-interval", type=float, metavar="S", help="IMU seconds between the interim "
+                     "fixes of the convergence plot (default: about 200 over the log's rests)")
+
     run = sub.add_parser("run", help="run the live service on a MAVLink link until SIGINT/SIGTERM")
     run.add_argument("--config", required=True, help="TOML configuration")
     run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -83,6 +95,46 @@ def _replay(args) -> int:
     return 0
 
 
+def _report(args) -> int:
+    from companion.batch import BatchError, expand_logs
+    from companion.config import load_config
+    from companion.report import ReportError, make_report, write_many, write_report
+    from companion.wire.reader import TlogError
+
+    cfg = load_config(args.config)
+    if args.update_interval is not None and not args.update_interval > 0:
+        print("companion: --update-interval must be > 0", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        paths = expand_logs(args.log)
+    except BatchError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        if len(args.log) > 1 or len(paths) != 1 or str(paths[0]) != args.log[0]:
+            rows = write_many(paths, cfg, args.out or "reports", png_dir=args.png,
+                              update_interval_s=args.update_interval)
+            for r in rows:
+                if r["error"]:
+                    print(f"companion: {r['log']}: {r['error']}", file=sys.stderr)
+            return EXIT_UNREADABLE if any(r["error"] for r in rows) else 0
+        log = args.log[0]
+        try:
+            report = make_report(log, cfg, update_interval_s=args.update_interval)
+        except TlogError as exc:
+            print(f"companion: {log}: {exc}", file=sys.stderr)
+            return EXIT_UNREADABLE
+        out = args.out if args.out or args.png else "report.html"
+        write_report(report, out, args.png)
+    except ReportError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return EXIT_UNREADABLE
+    except OSError as exc:
+        print(f"companion: cannot write the report: {exc}", file=sys.stderr)
+        return EXIT_UNREADABLE
+    return 0
+
+
 def _run(args) -> int:
     from companion.config import load_config
     from companion.service.run import run_service
@@ -106,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from companion.config import ConfigError
     except KeyboardInterrupt:
         return 130
-    handler = {"replay": _replay, "run": _run, "listen": _listen}[args.command]
+    handler = {"replay": _replay, "report": _report, "run": _run, "listen": _listen}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:
