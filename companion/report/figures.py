@@ -308,7 +308,8 @@ def allan(adev: AllanDeviation, configured_bias_deg_h: float | None) -> bytes:
         ax.axhline(configured_bias_deg_h, color="#c1121f", lw=1.2, ls="-.",
                    label=f"configured residual bias {configured_bias_deg_h:g} deg/h")
     ax.set_xlim(lo_t, hi_t)
-    all_y = np.concatenate([y[np.isfinite(y) & (y > 0)], [EARTH_RATE_DEG_H, 0.003]])
+    extra = [configured_bias_deg_h] if configured_bias_deg_h else []
+    all_y = np.concatenate([y[np.isfinite(y) & (y > 0)], [EARTH_RATE_DEG_H, 0.003, *extra]])
     ax.set_ylim(all_y.min() / 3, all_y.max() * 3)
     ax.set_xlabel("averaging time τ, s")
     ax.set_ylabel("Allan deviation, deg/h")

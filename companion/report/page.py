@@ -15,10 +15,12 @@ from collections.abc import Sequence
 from typing import Any
 
 from companion import __version__
+from companion.nav.constants import EARTH_RATE_RAD_S
 from companion.replay import format_table
 from companion.report.build import MAX_CONVERGENCE_FIGURES, Report
 
 RAD_S_TO_DEG_H = 180.0 / math.pi * 3600.0
+EARTH_RATE_DEG_H = EARTH_RATE_RAD_S * RAD_S_TO_DEG_H
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,Helvetica,Arial,sans-serif;margin:1.5em auto;
@@ -31,7 +33,7 @@ th{background:#f3f3f3}td.text{text-align:left}img{max-width:100%;height:auto;bor
 .verdict{font-size:1.1em;padding:.6em 1em;border-left:6px solid #999;background:#f7f7f7}
 .verdict.ok{border-color:#1b7f3b}.verdict.bad{border-color:#b00020}
 pre{background:#f7f7f7;padding:.6em;overflow-x:auto;font-size:.8em}
-figcaption{font-size:.85em;color:#444;margin:.3em 0 1em}
+figcaption{font-size:.85em;color:#444;margin:.3em 0 1em}.wide{overflow-x:auto}
 """
 
 # (key, header, format) of the fixes table; the value of each cell is the Fix field (or GNSS entry)
@@ -112,17 +114,25 @@ def verdict_lines(report: Report) -> tuple[str, list[str], bool]:
                 reasons.append(f"GNSS error north {g['error_north_m']:.1f} m (no longitude)")
     tr = report.trace
     if tr is not None and tr.allan is not None:
-        y = tr.allan.adev * RAD_S_TO_DEG_H
-        k = int(y.max(axis=1).argmin())
-        floor = float(y[k].max())
-        earth = 15.041
-        where = "above" if floor > earth else "below"
-        reasons.append(
-            f"gyro Allan deviation (worst axis) reaches {floor:.3g} deg/h at tau = "
-            f"{tr.allan.tau_s[k]:.3g} s, "
-            f"{floor / earth:.2g}x the Earth rate ({where} it)"
-            + (": the data alone show this IMU cannot find north" if floor > earth else ""))
+        reasons.extend(allan_lines(tr.allan, report.cfg.imu.gyro_bias_deg_h))
     return head, reasons, ok
+
+
+def allan_lines(adev, configured_bias_deg_h: float | None) -> list[str]:
+    """What the Allan deviation shows, in words: its floor (worst axis) against the Earth rate."""
+    y = adev.adev * RAD_S_TO_DEG_H
+    k = int(y.max(axis=1).argmin())
+    floor = float(y[k].max())
+    out = [f"gyro Allan deviation floor (worst axis) {floor:.3g} deg/h at tau = {adev.tau_s[k]:.3g} s: "
+           f"{floor / EARTH_RATE_DEG_H:.2g}x the Earth rate"]
+    if floor > EARTH_RATE_DEG_H:
+        out.append("the gyro's own noise never averages below the Earth rate: the data show that this IMU "
+                   "cannot find north")
+    elif configured_bias_deg_h is not None and configured_bias_deg_h >= EARTH_RATE_DEG_H:
+        out.append(f"the noise averages below the Earth rate, but the configured residual bias "
+                   f"{configured_bias_deg_h:g} deg/h (a constant, which an Allan deviation cannot show) is "
+                   f"{configured_bias_deg_h / EARTH_RATE_DEG_H:.2g}x the Earth rate")
+    return out
 
 
 def render(report: Report) -> str:
@@ -153,8 +163,9 @@ def render(report: Report) -> str:
     tr = report.trace
     if tr is not None:
         parts.append(f"<p>Timeline: {tr.gap_count} gap(s) of lost samples and {tr.outage_count} outage(s) "
-                     f"longer than settle_s seen between samples; the pipeline bridged "
-                     f"{pipe.get('gaps_bridged', 0)} gap(s) and {pipe.get('outages_bridged', 0)} outage(s), "
+                     f"longer than settle_s seen between samples; the pipeline filled "
+                     f"{pipe.get('samples_filled', 0)} lost sample(s), bridged {pipe.get('gaps_bridged', 0)} "
+                     f"gap(s) and {pipe.get('outages_bridged', 0)} outage(s); "
                      f"{pipe.get('outages_ended_rest', 0)} outage(s) ended a rest.</p>")
     parts.append("<details><summary>summary JSON</summary><pre>"
                  f"{_e(json.dumps(s, indent=1, allow_nan=False, default=str))}</pre></details></section>")
@@ -183,9 +194,8 @@ def _fixes_table(report: Report) -> str:
         reason = report.result.summary.get("reason") or "no fix"
         out.append(f'<p id="no-fix">No fix in this log: {_e(reason)}.</p></section>')
         return "".join(out)
-    cols = FIX_COLUMNS + GNSS_COLUMNS
-    out.append('<table id="fixes-table"><tr><th>#</th>' + "".join(f"<th>{_e(h)}</th>" for _, h, _ in cols)
-               + "<th>verdict / reason</th></tr>")
+    head = "".join(f"<th>{_e(h)}</th>" for _, h, _ in FIX_COLUMNS + GNSS_COLUMNS)
+    out.append(f'<div class="wide"><table id="fixes-table"><tr><th>#</th>{head}<th>verdict, reason</th></tr>')
     for e in report.entries:
         row = [f'<tr data-fix="{e.number}"><td>{e.number}</td>']
         for key, _, fmt in FIX_COLUMNS:
@@ -195,7 +205,7 @@ def _fixes_table(report: Report) -> str:
         words = "; ".join(x for x in (e.fix.sensor_verdict, e.fix.reason) if x)
         row.append(f'<td class="text">{_e(words)}</td></tr>')
         out.append("".join(row))
-    out.append("</table></section>")
+    out.append("</table></div></section>")
     return "\n".join(out)
 
 
