@@ -169,9 +169,10 @@ def render(report: Report) -> str:
                      f"{pipe.get('outages_ended_rest', 0)} outage(s) ended a rest.</p>")
     parts.append("<details><summary>summary JSON</summary><pre>"
                  f"{_e(json.dumps(s, indent=1, allow_nan=False, default=str))}</pre></details></section>")
+    fix_of = {id(e.rest): e.number for e in report.entries if e.rest is not None}
     data = {"log": str(report.log), "fixes": [f.to_dict() for f in report.result.fixes], "summary": s,
             "judged_fix": report.judged,
-            "rests": [_rest_dict(r) for r in (tr.rests if tr is not None else [])],
+            "rests": [_rest_dict(r, fix_of.get(id(r))) for r in (tr.rests if tr is not None else [])],
             "figures": sorted(report.figures), "update_interval_s": _finite(report.update_interval_s)}
     blob = json.dumps(data, allow_nan=False, default=str).replace("</", "<\\/")
     parts.append(f'<script type="application/json" id="report-data">{blob}</script>')
@@ -183,9 +184,9 @@ def _finite(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _rest_dict(r) -> dict[str, Any]:
+def _rest_dict(r, fix: int | None) -> dict[str, Any]:
     return {"epoch": r.epoch, "start_s": r.start_s, "end_s": r.end_s, "used_start_s": r.used_start_s,
-            "used_end_s": r.used_end_s, "samples_used": r.samples_used, "cause": r.cause}
+            "used_end_s": r.used_end_s, "samples_used": r.samples_used, "cause": r.cause, "fix": fix}
 
 
 def _fixes_table(report: Report) -> str:
