@@ -470,3 +470,41 @@ def test_page_renders_in_headless_chromium(sample_report, tmp_path):
     w, h, colours = png_size_and_colours(shot.read_bytes())
     assert (w, h) == (1200, 3000)
     assert colours > 20, "the screenshot is blank"
+
+
+# ----------------------------------------------------------------------------- Allan deviation of a log
+
+
+def test_log_allan_deviation_matches_the_simulated_noise(tmp_path):
+    """End to end: the ADEV the report draws for a simulated tactical gyro (white noise only, bias
+    instability off) is the simulator's angle random walk: N / sqrt(tau)."""
+    arw_deg_rth = 0.05
+    log, cfg, _ = simulate(tmp_path, "arw", "--grade", "tactical", "--rate", "100", "--duration", "300",
+                           "--gyro-arw-deg-rth", str(arw_deg_rth), "--gyro-bias-instability-deg-h", "0",
+                           "--gyro-temp-coeff-deg-h-per-c", "0", "--seed", "6")
+    from companion.report.build import gather
+
+    tr = gather(log, load_config(cfg), update_interval_s=math.inf).trace
+    a = tr.allan
+    assert a is not None and a.samples > 25_000
+    density = math.radians(arw_deg_rth) / 60.0  # rad/s/sqrt(Hz)
+    n = a.samples
+    for tau, row in zip(a.tau_s, a.adev, strict=True):
+        tol = 4.0 / math.sqrt(n / (tau * 100.0)) + 0.02
+        np.testing.assert_allclose(row * math.sqrt(tau) / density, 1.0, atol=tol, err_msg=f"tau {tau}")
+
+
+def test_a_gyro_whose_allan_floor_is_above_the_earth_rate_is_shown_unable(tmp_path):
+    """A wandering bias (Gauss-Markov, 60 deg/h, 20 s): the Allan deviation never comes down to the
+    Earth rate (its minimum is about 20 deg/h), and the page says the data show that this IMU cannot
+    find north."""
+    log, cfg, _ = simulate(tmp_path, "unstable", "--grade", "consumer", "--rate", "50", "--duration", "200",
+                           "--gyro-bias-instability-deg-h", "60", "--gyro-bias-tau-s", "20", "--seed", "7")
+    out = tmp_path / "unstable.html"
+    assert companion_main(["report", str(log), "--config", str(cfg), "--out", str(out)]) == 0
+    page = parse(out)
+    text = page.ids["verdict"]
+    floor = float(text.split("Allan deviation floor (worst axis) ")[1].split(" deg/h")[0])
+    assert floor > 15.04
+    assert "the data show that this IMU cannot find north" in text
+    assert [i for i, _ in page.images["allan"]] == ["fig-allan"]

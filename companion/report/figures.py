@@ -172,6 +172,9 @@ def convergence(updates: Sequence[Fix], number: int, ref: Reference) -> bytes:
             if ref.is_gnss and ax is not axes[2]:
                 ax.axhline(0.0, color="#c1121f", lw=1.2, label="GNSS")
             ax.set_ylim(*_limits(v, s2, include_zero=ref.is_gnss and ax is not axes[2]))
+            if not np.isfinite(s2).any():
+                ax.text(0.01, 0.04, "σ unknown: the fix reports no usable uncertainty",
+                        transform=ax.transAxes, fontsize=9, color="#b00020")
             ax.legend(loc="upper right", fontsize=8, ncol=4)
         ax.set_ylabel(ylabel)
         ax.set_title(title, fontsize=10, loc="left")
@@ -186,8 +189,9 @@ def _num(v: float | None) -> float:
 
 
 def _limits(v: np.ndarray, s: np.ndarray, include_zero: bool) -> tuple[float, float]:
-    """y range over the second half of the rest (the first updates' sigmas are huge), 2-sigma wide."""
-    k = v.shape[0] // 2
+    """y range: the values and 2.5-sigma bands over the second half of the rest (the first updates'
+    sigmas are huge); all values when no sigma is known."""
+    k = v.shape[0] // 2 if np.isfinite(s).any() else 0
     vv, ss = v[k:], np.nan_to_num(s[k:], nan=0.0, posinf=0.0)
     ok = np.isfinite(vv)
     if not ok.any():

@@ -99,7 +99,7 @@ def verdict_lines(report: Report) -> tuple[str, list[str], bool]:
         e = report.entries[report.judged]
         f = e.fix
         ok = bool(f.valid)
-        which = "the last valid fix" if f.valid else "the last fix (none is valid)"
+        which = "the last valid fix" if f.valid else "the last fix, none being valid"
         head = (f"Fix {e.number} ({which}) is {'VALID' if f.valid else 'NOT VALID'}"
                 + (f": {f.sensor_verdict}" if f.sensor_verdict else ""))
         if f.reason:
@@ -124,15 +124,20 @@ def allan_lines(adev, configured_bias_deg_h: float | None) -> list[str]:
     k = int(y.max(axis=1).argmin())
     floor = float(y[k].max())
     out = [f"gyro Allan deviation floor (worst axis) {floor:.3g} deg/h at tau = {adev.tau_s[k]:.3g} s: "
-           f"{floor / EARTH_RATE_DEG_H:.2g}x the Earth rate"]
+           f"{_times(floor / EARTH_RATE_DEG_H)} the Earth rate"]
     if floor > EARTH_RATE_DEG_H:
         out.append("the gyro's own noise never averages below the Earth rate: the data show that this IMU "
                    "cannot find north")
     elif configured_bias_deg_h is not None and configured_bias_deg_h >= EARTH_RATE_DEG_H:
         out.append(f"the noise averages below the Earth rate, but the configured residual bias "
                    f"{configured_bias_deg_h:g} deg/h (a constant, which an Allan deviation cannot show) is "
-                   f"{configured_bias_deg_h / EARTH_RATE_DEG_H:.2g}x the Earth rate")
+                   f"{_times(configured_bias_deg_h / EARTH_RATE_DEG_H)} the Earth rate")
     return out
+
+
+def _times(ratio: float) -> str:
+    """12x, 0.53x: two significant figures, never an exponent (as the fix's reasons write it)."""
+    return f"{ratio:.0f}x" if ratio >= 10 else f"{ratio:.2g}x"
 
 
 def render(report: Report) -> str:
