@@ -508,3 +508,21 @@ def test_a_gyro_whose_allan_floor_is_above_the_earth_rate_is_shown_unable(tmp_pa
     assert floor > 15.04
     assert "the data show that this IMU cannot find north" in text
     assert [i for i, _ in page.images["allan"]] == ["fig-allan"]
+
+
+def test_update_interval_option_gives_interim_fixes_that_often(two_rest, tmp_path):
+    _, log, cfg, _ = two_rest
+    out = tmp_path / "r.html"
+    assert companion_main(["report", str(log), "--config", str(cfg), "--out", str(out),
+                           "--update-interval", "10"]) == 0
+    data = json.loads(parse(out).script_json)
+    assert data["update_interval_s"] == 10.0
+    assert companion_main(["report", str(log), "--update-interval", "0", "--out", str(out)]) == 2
+    from companion.report.build import gather
+
+    report = gather(log, load_config(cfg), update_interval_s=10.0)
+    for e in report.entries:
+        span = e.fix.t_end_s - e.fix.t_start_s
+        assert abs(len(e.updates) - span / 10.0) <= 3  # one each 10 s after min_rest_s, and the final
+        assert e.updates[-1] == e.fix or e.updates[-1].t_end_s == e.fix.t_end_s
+        assert all(u.t_start_s == e.fix.t_start_s for u in e.updates)
