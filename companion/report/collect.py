@@ -184,15 +184,6 @@ class StreamTrace:
         self._compact()
         return self.bin_idx[0] * self.bin_s, self.bin_vals[0]
 
-    def final_fixes(self) -> list[tuple[int, Fix]]:
-        return [(ep, f) for ep, f, final in self.fixes if final]
-
-    def updates_of(self, epoch: int, final: Fix) -> list[Fix]:
-        """The interim fixes of final's rest (same boot, same first used sample), then final."""
-        same = [f for ep, f, _ in self.fixes if ep == epoch and f.t_start_s == final.t_start_s
-                and f.t_end_s <= final.t_end_s]
-        return same or [final]
-
 
 class Collector:
     """replay_log's observer: one StreamTrace per IMU stream."""
