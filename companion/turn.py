@@ -44,7 +44,9 @@ class GyroIntegrator:
 
     def _close_block(self) -> None:
         if self._count:
-            self.rotation = self.rotation @ rodrigues(self._theta[None])[0]
+            with np.errstate(all="ignore"):  # a reading beyond any gyro: the run's rotation is lost
+                # (NaN: no alignment joins its rests; a new run starts a new integrator)
+                self.rotation = self.rotation @ rodrigues(self._theta[None])[0]
             self._theta = np.zeros(3)
             self._count = 0
 
@@ -69,7 +71,8 @@ class GyroIntegrator:
         dt[1:] = np.diff(t_s)
         self._t_last = float(t_s[-1])
         self.seconds += float(dt.sum())
-        theta = omega_b_rad_s * dt[:, None]
+        with np.errstate(all="ignore"):
+            theta = omega_b_rad_s * dt[:, None]
         head = min(n, BLOCK - self._count)  # what completes the open block
         self._theta += theta[:head].sum(axis=0)
         self._count += head
@@ -79,7 +82,9 @@ class GyroIntegrator:
         rest = theta[head:]
         full = rest.shape[0] // BLOCK * BLOCK
         if full:
-            self.rotation = self.rotation @ product(rodrigues(rest[:full].reshape(-1, BLOCK, 3).sum(axis=1)))
+            with np.errstate(all="ignore"):
+                blocks = rodrigues(rest[:full].reshape(-1, BLOCK, 3).sum(axis=1))
+                self.rotation = self.rotation @ product(blocks)
         self._theta = rest[full:].sum(axis=0)
         self._count = rest.shape[0] - full
 
