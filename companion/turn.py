@@ -12,11 +12,16 @@ the live path's one sample; the two agree to rounding (tests/test_turn.py).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from companion.nav.rotation import rodrigues
 
-BLOCK = 8  # samples summed into one rotation vector
+# Samples summed into one rotation vector: 0.64 s at 50 Hz, 0.16 s at 200 Hz (a 180 deg turn in
+# 10 s is 12 deg a block at 50 Hz: about one axis, exact; the live path pays one exponential per
+# block, 1 us a sample).
+BLOCK = 32
 
 
 def product(mats: np.ndarray) -> np.ndarray:
@@ -28,6 +33,23 @@ def product(mats: np.ndarray) -> np.ndarray:
     return mats[0]
 
 
+def _rodrigues_one(x: float, y: float, z: float) -> np.ndarray:
+    """rodrigues() of one rotation vector in plain floats (the live path: a numpy call per block
+    would cost more than the samples' own work)."""
+    a2 = x * x + y * y + z * z
+    if a2 < 1e-16:
+        s, c = 1.0 - a2 / 6.0, 0.5 - a2 / 24.0
+    elif a2 == a2 and a2 < math.inf:
+        a = math.sqrt(a2)
+        s, c = math.sin(a) / a, (1.0 - math.cos(a)) / a2
+    else:
+        return np.full((3, 3), math.nan)
+    # I + s K + c K^2, K = [x y z]x; K^2 = v v^T - a2 I
+    return np.array([[1.0 + c * (x * x - a2), -s * z + c * x * y, s * y + c * x * z],
+                     [s * z + c * x * y, 1.0 + c * (y * y - a2), -s * x + c * y * z],
+                     [-s * y + c * x * z, s * x + c * y * z, 1.0 + c * (z * z - a2)]])
+
+
 class GyroIntegrator:
     """Integrated attitude C (body now -> body at the start) and the seconds integrated."""
 
@@ -35,7 +57,7 @@ class GyroIntegrator:
         self.rotation = np.eye(3)
         self.seconds = 0.0  # time integrated (gaps excluded)
         self._t_last: float | None = None
-        self._theta = np.zeros(3)  # the open block's summed rotation vector
+        self._theta = [0.0, 0.0, 0.0]  # the open block's summed rotation vector
         self._count = 0
 
     def resume(self) -> None:
@@ -46,8 +68,8 @@ class GyroIntegrator:
         if self._count:
             with np.errstate(all="ignore"):  # a reading beyond any gyro: the run's rotation is lost
                 # (NaN: no alignment joins its rests; a new run starts a new integrator)
-                self.rotation = self.rotation @ rodrigues(self._theta[None])[0]
-            self._theta = np.zeros(3)
+                self.rotation = self.rotation @ _rodrigues_one(*self._theta)
+            self._theta = [0.0, 0.0, 0.0]
             self._count = 0
 
     def push(self, t_s: float, w0: float, w1: float, w2: float) -> None:
@@ -55,7 +77,10 @@ class GyroIntegrator:
         dt = 0.0 if self._t_last is None else t_s - self._t_last
         self._t_last = t_s
         self.seconds += dt
-        self._theta += (w0 * dt, w1 * dt, w2 * dt)
+        th = self._theta
+        th[0] += w0 * dt
+        th[1] += w1 * dt
+        th[2] += w2 * dt
         self._count += 1
         if self._count >= BLOCK:
             self._close_block()
@@ -74,7 +99,11 @@ class GyroIntegrator:
         with np.errstate(all="ignore"):
             theta = omega_b_rad_s * dt[:, None]
         head = min(n, BLOCK - self._count)  # what completes the open block
-        self._theta += theta[:head].sum(axis=0)
+        th = self._theta
+        for row in theta[:head].tolist():  # in sample order, as push() adds them
+            th[0] += row[0]
+            th[1] += row[1]
+            th[2] += row[2]
         self._count += head
         if self._count < BLOCK:
             return
@@ -85,7 +114,13 @@ class GyroIntegrator:
             with np.errstate(all="ignore"):
                 blocks = rodrigues(rest[:full].reshape(-1, BLOCK, 3).sum(axis=1))
                 self.rotation = self.rotation @ product(blocks)
-        self._theta = rest[full:].sum(axis=0)
+        self._theta = [0.0, 0.0, 0.0]
+        self._count = 0
+        th = self._theta
+        for row in rest[full:].tolist():
+            th[0] += row[0]
+            th[1] += row[1]
+            th[2] += row[2]
         self._count = rest.shape[0] - full
 
     def reference(self) -> tuple[float, np.ndarray]:
