@@ -46,6 +46,10 @@ ARMED_REPORTS_KEPT = 64  # arming reports remembered for the outage tests (live:
 # old (IMU seconds between the rests' acquisitions) one may be: the gyro bias must not have moved.
 MAX_POSITIONS = 4
 MAX_POSITION_AGE_S = 3600.0
+# and how long the vehicle may have moved between two of them: the model takes one latitude for
+# all and leaves out the transport rate, so a turn in place, not a drive (60 s at 20 m/s is
+# 1.2 km: 1.9e-4 rad of latitude and of the navigation frame's rotation).
+MAX_MOTION_BETWEEN_S = 60.0
 
 
 def sorted_median(values: np.ndarray) -> float:
@@ -387,6 +391,8 @@ class _Position(NamedTuple):
     summary: SegmentSummary
     cov_omega_rad2_s2: np.ndarray  # the data's (no bias floor)
     turn_ref: tuple[float, np.ndarray]
+    onset_t_s: float  # the rest's first and last sample (IMU time): the motion between rests
+    end_t_s: float
 
 
 class _OutageCheck:
@@ -934,11 +940,12 @@ class Pipeline:
             if j < ts.shape[0]:
                 seg.armed, seg.armed_t = seg.transferred + j, float(ts[j])
 
-    def _position(self, summary: SegmentSummary, turn_ref: tuple[float, np.ndarray]) -> _Position:
+    def _position(self, summary: SegmentSummary, seg: _Segment, end_t_s: float) -> _Position:
         """A rest for the alignment: its data covariance (no bias floor: the alignment estimates
         the bias), the int16 truncation of the field included as the estimator takes it."""
         lsb2 = self._stream[1] ** 2 / 3.0
-        return _Position(summary, summary.cov_omega_rad2_s2 + lsb2 * np.eye(3), turn_ref)
+        return _Position(summary, summary.cov_omega_rad2_s2 + lsb2 * np.eye(3), seg.turn_ref, seg.onset_t,
+                         end_t_s)
 
     def _alignment(self, run: _Run, seg: _Segment, summary: SegmentSummary) -> MultiPosition | None:
         """The earlier rests of this run joined to this one (companion.nav.multiposition), when one
@@ -949,10 +956,16 @@ class Pipeline:
         if not bias < EARTH_RATE_RAD_S:  # a gyro that sees no Earth rate through its bias: nothing to join
             return None
         t_ref, c_ref = seg.turn_ref
-        recent = [q for q in run.positions if t_ref - q.turn_ref[0] <= MAX_POSITION_AGE_S]
+        recent: list[_Position] = []  # the rests before this one, each a short move from the next
+        onset = seg.onset_t
+        for q in reversed(run.positions):
+            if onset - q.end_t_s > MAX_MOTION_BETWEEN_S or t_ref - q.turn_ref[0] > MAX_POSITION_AGE_S:
+                break
+            recent.insert(0, q)
+            onset = q.onset_t_s
         if not recent:
             return None
-        rests = [*recent, self._position(summary, seg.turn_ref)]
+        rests = [*recent, self._position(summary, seg, math.inf)]
         turns = [abs(math.atan2(r[1, 0], r[0, 0])) for r in (q.turn_ref[1].T @ c_ref for q in recent)]
         if max(turns) < MIN_TURN_RAD:
             return None
@@ -1010,7 +1023,7 @@ class Pipeline:
                                              self.settings.estimate.min_rest_s):
             self._emit_fix(run, seg, True, events)
             if seg.turn_ref is not None and cause == "motion":  # a rest the next ones can turn from
-                kept = [*run.positions, self._position(stats.summary(), seg.turn_ref)]
+                kept = [*run.positions, self._position(stats.summary(), seg, end_t)]
                 run.positions = kept[-MAX_POSITIONS:]
         self._counters.segments += 1
         events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n_real,

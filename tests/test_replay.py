@@ -173,19 +173,20 @@ def test_px4_logs_bias_subtraction_is_read_from_the_log_and_said_in_px4_terms(tm
     assert abs(north) < 4 * off.sigma_north_m and abs(dh) < 4 * off.sigma_heading_deg
 
 
-@pytest.mark.parametrize("turn_deg", [180.0, 20.0])
-def test_two_positions_remove_the_horizontal_gyro_bias(tmp_path, turn_deg):
+@pytest.mark.parametrize(("turn_deg", "turn_s"), [(180.0, 10.0), (20.0, 10.0), (180.0, 90.0)])
+def test_two_positions_remove_the_horizontal_gyro_bias(tmp_path, turn_deg, turn_s):
     """Two rests of 5 min joined by a turn about the vertical, a bias-dominated gyro (0.02 deg/h,
     ARW 0.0003 deg/sqrt(h)): the second rest's heading error at most 0.3x its one-position error
-    and within 4 sigma; a turn of 20 deg adds too little and the fix stays one-position."""
+    and within 4 sigma. A turn of 20 deg adds too little, and 90 s of motion between the rests is
+    more than a turn in place (the vehicle may have driven away): one-position."""
     path, cfg_path, truth = simulate(
         tmp_path, "two", "--grade", "navigation", "--gyro-bias-deg-h", "0.02", "--gyro-arw-deg-rth", "0.0003",
-        "--duration", "600", "--turn", str(turn_deg), "--rate", "50", "--taxi", "5", "--drive-off", "5",
-        "--seed", "2", "--lat", "50", "--heading", "30")  # fmt: skip
+        "--duration", "600", "--turn", str(turn_deg), "--turn-duration", str(turn_s), "--rate", "50",
+        "--taxi", "5", "--drive-off", "5", "--seed", "2", "--lat", "50", "--heading", "30")  # fmt: skip
     one = replay(path, cfg_path, estimate={"multi_position": False}).fixes
     two = replay(path, cfg_path).fixes
     assert [f.alignment for f in one] == ["one-position"] * 2
-    if turn_deg < 60:
+    if turn_deg < 60 or turn_s > 60:
         assert [f.alignment for f in two] == ["one-position"] * 2
         return
     assert [f.alignment for f in two] == ["one-position", "two-position"]
