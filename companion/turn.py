@@ -99,12 +99,7 @@ class GyroIntegrator:
         with np.errstate(all="ignore"):
             theta = omega_b_rad_s * dt[:, None]
         head = min(n, BLOCK - self._count)  # what completes the open block
-        th = self._theta
-        for row in theta[:head].tolist():  # in sample order, as push() adds them
-            th[0] += row[0]
-            th[1] += row[1]
-            th[2] += row[2]
-        self._count += head
+        self._add(theta[:head])
         if self._count < BLOCK:
             return
         self._close_block()
@@ -114,14 +109,16 @@ class GyroIntegrator:
             with np.errstate(all="ignore"):
                 blocks = rodrigues(rest[:full].reshape(-1, BLOCK, 3).sum(axis=1))
                 self.rotation = self.rotation @ product(blocks)
-        self._theta = [0.0, 0.0, 0.0]
-        self._count = 0
+        self._add(rest[full:])
+
+    def _add(self, theta: np.ndarray) -> None:
+        """Rows of rotation vectors into the open block, in sample order, as push() adds them."""
         th = self._theta
-        for row in rest[full:].tolist():
+        for row in theta.tolist():
             th[0] += row[0]
             th[1] += row[1]
             th[2] += row[2]
-        self._count = rest.shape[0] - full
+        self._count += theta.shape[0]
 
     def reference(self) -> tuple[float, np.ndarray]:
         """(seconds integrated, attitude) now: what a rest keeps to compare with the next one."""

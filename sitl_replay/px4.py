@@ -17,14 +17,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-MAV_AUTOPILOT_PX4 = 12
-MAV_PARAM_TYPE_INT32 = 6
-# common.xml MAV_RESULT 9; pymavlink's ardupilotmega dialect has no name for it (ENUM_END).
-MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME = 9
+# common.xml's numbers and PX4's parameter, named once (companion.wire, companion.autopilot).
+from companion.autopilot import EKF2_IMU_CTRL, EKF2_IMU_CTRL_GYRO_BIAS  # noqa: F401 (re-exported)
+from companion.wire.heartbeat import MAV_AUTOPILOT_PX4  # noqa: F401 (re-exported)
+from companion.wire.results import MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME  # noqa: F401 (re-exported)
 
-EKF2_IMU_CTRL = "EKF2_IMU_CTRL"
+MAV_PARAM_TYPE_INT32 = 6
 EKF2_IMU_CTRL_DEFAULT = 7  # PX4 default: gyro bias, accel bias, gravity vector fusion
-EKF2_IMU_CTRL_GYRO_BIAS = 1  # bit 0: estimate the gyro bias (bit 1: accel bias)
 EKF2_IMU_CTRL_MAX = 7  # the bitmask's three defined bits
 
 # Time constant of the simulated EKF2 gyro-bias estimate (first-order low-pass on the IMU clock).
