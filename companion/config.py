@@ -37,6 +37,10 @@ class ImuConfig:
         None, lo=0.0, hi=1e6, doc="1-sigma residual gyro bias; unset = consumer MEMS"
     )
     accel_bias_mg: float | None = spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias")
+    gyro_scale_ppm: float | None = spec(
+        None, lo=0.0, hi=1e6, doc="1-sigma gyro scale-factor error; unset = consumer MEMS (10000 ppm)")
+    accel_scale_ppm: float | None = spec(
+        None, lo=0.0, hi=1e6, doc="1-sigma accelerometer scale-factor error; unset = 10000 ppm")
     system_id: int | None = spec(None, lo=1, hi=255, doc="only this autopilot's IMU; unset = first seen")
     add_back_gyro_offsets: bool = spec(True, doc="add INS_GYROFFS_* back when INS_GYR_CAL=1")
 
@@ -282,6 +286,8 @@ def pipeline_settings(cfg: Config) -> PipelineSettings:
     return PipelineSettings(
         gyro_bias_deg_h=cfg.imu.gyro_bias_deg_h,
         accel_bias_mg=cfg.imu.accel_bias_mg,
+        gyro_scale_ppm=cfg.imu.gyro_scale_ppm,
+        accel_scale_ppm=cfg.imu.accel_scale_ppm,
         landmarks=landmarks,
         alt_m=cfg.vehicle.alt_m,
         max_sigma_m=cfg.inject.max_sigma_m,

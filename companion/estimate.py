@@ -7,26 +7,31 @@ The covariance adds what the data cannot show (residual bias, int16 truncation) 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
 
 from companion.autopilot import removed_cure
+from companion.carry import HeldSighting, carried_covariance, carried_notes
 from companion.fix import Fix
 from companion.nav.constants import (
     DEG_PER_H_TO_RAD_S,
     EARTH_RATE_RAD_S,
     STANDARD_GRAVITY_M_S2,
     WGS84_A_M,
+    radii_of_curvature_m,
 )
 from companion.nav.fusion import FusedFix, rest_time_to_sigma_s, solve_fused
 from companion.nav.multiposition import MultiPosition
+from companion.nav.solution import FixSolution, horizontal_metres
 from companion.segment import SegmentSummary
 from companion.settings import PipelineSettings
 
 # Fail safe when the datasheet values are not configured (DESIGN.md): assume consumer MEMS.
 UNKNOWN_GYRO_BIAS_DEG_H = 180.0  # 0.05 deg/s in-run after boot calibration: 12x the Earth rate
 UNKNOWN_ACCEL_BIAS_MG = 50.0  # top of the consumer range (NAVIGATION.md grade table)
+UNKNOWN_SCALE_PPM = 10000.0  # consumer MEMS scale-factor error (1 %), gyro and accelerometer
 # Gyro error / Earth rate above which heading is worse than ~6 deg even at the equator.
 NO_NORTH_RATIO = 0.1
 # |mean gyro| must be within this many 1-sigma (plus 2 % of Omega for scale errors) of Omega.
@@ -62,6 +67,22 @@ def accel_bias_m_s2(settings: PipelineSettings) -> float:
     """Configured 1-sigma residual accelerometer bias, m/s^2 (unknown -> consumer MEMS)."""
     b = settings.accel_bias_mg
     return (UNKNOWN_ACCEL_BIAS_MG if b is None else b) * 1e-3 * STANDARD_GRAVITY_M_S2
+
+
+def scale_error(ppm: float | None) -> float:
+    """A configured 1-sigma scale-factor error as a fraction (unknown -> consumer MEMS)."""
+    return (UNKNOWN_SCALE_PPM if ppm is None else ppm) * 1e-6
+
+
+def with_position_noise(sol: FixSolution, cov_ne_m2: np.ndarray) -> FixSolution:
+    """The solution with an independent horizontal position error (north, east, m^2) added to its
+    covariance: sigmas, correlation and ellipse recomputed."""
+    m, n = radii_of_curvature_m(sol.lat_rad)
+    to_rad = np.diag([1.0 / m, 1.0 / (n * math.cos(sol.lat_rad))])
+    cov = sol.cov.copy()
+    cov[:2, :2] += to_rad @ cov_ne_m2 @ to_rad
+    sn, se, corr, ell = horizontal_metres(sol.lat_rad, cov[:2, :2])
+    return sol._replace(cov=cov, sigma_north_m=sn, sigma_east_m=se, corr_north_east=corr, ellipse=ell)
 
 
 def measurement_covariances(summary: SegmentSummary, settings: PipelineSettings,
@@ -189,19 +210,32 @@ def _bias_floor(cov: np.ndarray, data: np.ndarray) -> np.ndarray:
 
 
 def _time_to_valid_s(fused: FusedFix, summary: SegmentSummary, cov_w: np.ndarray, cov_f: np.ndarray,
-                     settings: PipelineSettings) -> float | None:
+                     settings: PipelineSettings, carried_var_m2: float = 0.0) -> float | None:
     """IMU seconds still needed at rest for the horizontal 1-sigma to meet max_sigma_m (the batch-
     means part of the covariance falls as 1/T, the bias floor stays) and for the rest to last
-    min_rest_s; None when the floor alone never gets there."""
+    min_rest_s; None when the floor alone never gets there. ``carried_var_m2``: the largest
+    variance of a carried sighting's displacement, which no rest shrinks (added in quadrature)."""
+    if not carried_var_m2 < settings.max_sigma_m**2:
+        return None
+    target_m = math.sqrt(settings.max_sigma_m**2 - carried_var_m2)
     norm = float(np.linalg.norm(summary.omega_b_rad_s))
     t_sigma = rest_time_to_sigma_s(
         fused.linearization, summary.cov_omega_rad2_s2, summary.cov_f_m2_s4,
         _bias_floor(cov_w, summary.cov_omega_rad2_s2), _bias_floor(cov_f, summary.cov_f_m2_s4),
-        summary.duration_s, settings.max_sigma_m,
+        summary.duration_s, target_m,
         max_gyro_sigma_rad_s=LINEAR_LIMIT * min(norm, EARTH_RATE_RAD_S))
     if t_sigma is None:
         return None
     return max(t_sigma, settings.estimate.min_rest_s - summary.duration_s, 0.0)
+
+
+def _notes(sol: FixSolution | None, fused: FusedFix | None, carried: Mapping[str, HeldSighting] | None,
+           not_used: Sequence[str]) -> list[str]:
+    """The fix's notes: the solver's remarks, how the carried sightings came here, what was left."""
+    out = list(sol.problems) if sol is not None and sol.landmark is not None else []
+    if carried and fused is not None:
+        out.extend(carried_notes(dict(carried), fused.landmarks_used))
+    return out + list(not_used)
 
 
 def _aligned(alignment: MultiPosition | None) -> tuple[float, float, np.ndarray] | None:
@@ -211,13 +245,17 @@ def _aligned(alignment: MultiPosition | None) -> tuple[float, float, np.ndarray]
 
 
 def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: StreamFacts, *,
-                 alignment: MultiPosition | None = None) -> Fix:
+                 alignment: MultiPosition | None = None,
+                 carried: Mapping[str, HeldSighting] | None = None, not_used: Sequence[str] = ()) -> Fix:
     """The Fix of one segment with its uncertainty, ``valid`` and ``reason`` (all reasons, '; ').
 
     The position is one least-squares fix from the gyrocompass and every configured landmark's
     bearing and range (companion.nav.fusion); ``time_to_valid_s`` says how much longer to wait.
     ``alignment``: this rest joined to earlier ones at other headings (companion.nav.multiposition):
-    its latitude and heading replace this rest's gyrocompass; the fix says "two-position"."""
+    its latitude and heading replace this rest's gyrocompass; the fix says "two-position".
+    ``carried``: how each landmark of ``settings.landmarks`` came here (companion.carry): the
+    displacement's covariance of those carried from earlier rests enters the position's;
+    ``not_used``: the notes of sightings that could not be carried, in words."""
     cov_w, cov_f = measurement_covariances(summary, settings, stream)
     reasons, waiting_helps = _sensor_reasons(summary, settings, stream, cov_w)
     if not rest_long_enough(summary.duration_s, settings.estimate.min_rest_s):
@@ -231,13 +269,19 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
     except ValueError as exc:
         reasons.append(f"no fix: {exc}")
         waiting_helps = False
+    carried_var = 0.0
+    if fused is not None and carried and fused.solution.ellipse is not None:
+        cov_d = carried_covariance(dict(carried), fused.landmarks_used)
+        if cov_d is not None:
+            fused = fused._replace(solution=with_position_noise(fused.solution, cov_d))
+            carried_var = float(np.max(np.linalg.eigvalsh(cov_d)))
     sol = fused.solution if fused is not None else None
     # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
     unknown = not _linear_ok(summary.omega_b_rad_s, cov_w)
     time_to_valid: float | None = None
     if fused is not None and sol is not None:
         if not settings.landmarks:
-            reasons.append("no landmark configured: longitude unknown")
+            reasons.append("; ".join(not_used) if not_used else "no landmark configured: longitude unknown")
             waiting_helps = False
         elif sol.landmark is None:
             reasons.extend(sol.problems or ("no landmark gave a longitude",))
@@ -256,7 +300,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
                     else _metres(horizontal))
             reasons.append(f"horizontal 1-sigma {what} exceeds {limit}")
         if waiting_helps:
-            time_to_valid = _time_to_valid_s(fused, summary, cov_w, cov_f, settings)
+            time_to_valid = _time_to_valid_s(fused, summary, cov_w, cov_f, settings, carried_var)
             if time_to_valid is None:
                 floor = fused.linearization.horizontal_sigma_m(
                     _bias_floor(cov_w, summary.cov_omega_rad2_s2), _bias_floor(cov_f, summary.cov_f_m2_s4))
@@ -280,7 +324,7 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         landmarks_used=list(fused.landmarks_used) if fused is not None else [],
         alignment="one-position" if alignment is None else "two-position",
         time_to_valid_s=time_to_valid,
-        notes="; ".join(sol.problems) if sol is not None and sol.landmark is not None else "",
+        notes="; ".join(_notes(sol, fused, carried, not_used) if settings.landmarks else ()),
     )
     if sol is None:
         nan = math.nan

@@ -24,12 +24,21 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion.estimate import StreamFacts, estimate_fix, gyro_bias_rad_s, rest_long_enough
+from companion.carry import HeldSighting, carry, not_used
+from companion.estimate import (
+    StreamFacts,
+    accel_bias_m_s2,
+    estimate_fix,
+    gyro_bias_rad_s,
+    rest_long_enough,
+    scale_error,
+)
 from companion.fix import Fix
 from companion.gapfill import GapFiller
 from companion.nav import Landmark
 from companion.nav.constants import EARTH_RATE_RAD_S
 from companion.nav.multiposition import MIN_TURN_RAD, MultiPosition, Position, solve_positions
+from companion.nav.strapdown import ImuErrors, Motion, RestAttitude, integrate_motion
 from companion.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
 from companion.settings import PipelineSettings
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
@@ -46,10 +55,20 @@ ARMED_REPORTS_KEPT = 64  # arming reports remembered for the outage tests (live:
 # old (IMU seconds between the rests' acquisitions) one may be: the gyro bias must not have moved.
 MAX_POSITIONS = 4
 MAX_POSITION_AGE_S = 3600.0
-# and how long the vehicle may have moved between two of them: the model takes one latitude for
-# all and leaves out the transport rate, so a turn in place, not a drive (60 s at 20 m/s is
-# 1.2 km: 1.9e-4 rad of latitude and of the navigation frame's rotation).
-MAX_MOTION_BETWEEN_S = 60.0
+# Between two rests every sample is kept for the strapdown integration that carries sightings
+# and joins rests (companion.carry): at most this long a motion (120 s at 1 kHz: 6.7 MB). The
+# two-position model takes one latitude for all and leaves out the transport rate, so rests are
+# joined only within [estimate] max_carry_m of each other (100 m: 1.6e-5 rad of latitude).
+MAX_CARRY_MOTION_S = 120.0
+
+
+# Why a rest's sightings are not used at the next one, by how the rest ended (companion.carry)
+_ENDED = {
+    "gap": "was sighted before the IMU stream stopped",
+    "clock reset": "was sighted before the IMU clock restarted",
+    "outage": "was sighted before an outage of the IMU stream after which the vehicle may have moved",
+    "end of log": "was sighted before the end of the log",
+}
 
 
 def sorted_median(values: np.ndarray) -> float:
@@ -362,9 +381,9 @@ class _Rows:
 
 
 class _Segment:
-    __slots__ = ("armed", "armed_t", "base_thr", "breaks", "check", "fifo", "first_used", "fixes",
-                 "last_t", "n_rest", "next_thr", "onset_t", "sightings", "stats", "transferred",
-                 "turn_ref")
+    __slots__ = ("armed", "armed_t", "base_thr", "breaks", "check", "configured", "fifo", "first_used",
+                 "fixes", "followed_in", "held", "last_t", "n_rest", "next_thr", "onset_t", "stats",
+                 "transferred", "turn_ref")
 
     def __init__(self, stats: PiecewiseStats, first_used: int, onset_t: float):
         self.stats = stats
@@ -381,7 +400,11 @@ class _Segment:
         self.last_t = math.nan  # newest row seen in this rest
         self.check: _OutageCheck | None = None  # an outage whose test is pending
         self.breaks: deque[int] = deque()  # rest indices where the stream stopped (gaps)
-        self.sightings: dict[str, Landmark] = {}  # taken during this rest (add_sighting), by name
+        # the sightings this rest may use, by name: taken here (add_sighting; the configured ones
+        # at the first rest) or carried from earlier rests (companion.carry)
+        self.held: dict[str, HeldSighting] = {}
+        self.followed_in = False  # the motion from the previous rest was followed, within max_carry_m
+        self.configured = False  # the configured landmarks are held as sighted here
         self.turn_ref: tuple[float, np.ndarray] | None = None  # integrated (s, attitude) at acquisition
 
 
@@ -391,8 +414,9 @@ class _Position(NamedTuple):
     summary: SegmentSummary
     cov_omega_rad2_s2: np.ndarray  # the data's (no bias floor)
     turn_ref: tuple[float, np.ndarray]
-    onset_t_s: float  # the rest's first and last sample (IMU time): the motion between rests
+    onset_t_s: float  # the rest's first and last sample (IMU time)
     end_t_s: float
+    followed_in: bool  # the motion from the rest before it was followed, within max_carry_m
 
 
 class _OutageCheck:
@@ -407,6 +431,55 @@ class _OutageCheck:
         self.t_end_s = t_end_s
         self.pre = pre  # the segment's statistics before it (None: too short to test against)
         self.state = state  # the pipeline state before it, restored when the test passes
+
+
+class _Carry:
+    """From the end of a rest to the next one: its sightings, where the motion starts, and every
+    sample on the way (companion.carry, companion.nav.strapdown). ``push``/``push_row`` as
+    _Rows'; ``why_not`` says why the motion cannot be followed ("" while it can)."""
+
+    __slots__ = ("errors", "held", "limit", "rows", "start", "why_not")
+
+    def __init__(self, held: dict[str, HeldSighting], start: RestAttitude | None, errors: ImuErrors,
+                 limit_rows: int, why_not: str = ""):
+        self.held = held
+        self.start = start
+        self.errors = errors
+        self.limit = limit_rows
+        self.rows = _Rows()
+        self.why_not = why_not
+
+    def _check(self) -> None:
+        if self.rows.size > self.limit:
+            self.lose(f"was sighted before a motion of more than {MAX_CARRY_MOTION_S:g} s")
+
+    def lose(self, why: str) -> None:
+        if not self.why_not:
+            self.why_not = why
+        self.rows = _Rows()
+
+    def push(self, t, w, f, lo: int, hi: int, real=None) -> None:
+        if not self.why_not:
+            self.rows.push(t, w, f, lo, hi, real)
+            self._check()
+
+    def push_row(self, row: tuple) -> None:
+        if not self.why_not:
+            self.rows.push_row(row)
+            self._check()
+
+    def motion(self) -> tuple[Motion | None, str]:
+        """The strapdown integration of the samples (None and why not, when it cannot be done)."""
+        if self.why_not:
+            return None, self.why_not
+        if self.start is None:
+            return None, "was sighted at a rest whose attitude is unknown"
+        t, w, f, _ = self.rows.pop(self.rows.size)
+        try:
+            with np.errstate(all="ignore"):  # a reading beyond any sensor: NaN, not followed
+                return integrate_motion(t, w, f, self.start, self.errors), ""
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            return None, f"was sighted before a motion that could not be integrated ({exc})"
 
 
 class _Run:
@@ -433,6 +506,7 @@ class _Run:
         self.recent = _Rows()
         self.turn = GyroIntegrator()  # every row the detector sees: the turns between rests
         self.positions: list[_Position] = []  # earlier rests of this run, for multi-position
+        self.carry: _Carry | None = None  # since the last rest ended: the motion, for the next one
         self.seg: _Segment | None = None
 
 
@@ -450,8 +524,16 @@ def _rows_of(rows: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class Pipeline:
     """IMU batches in, events out. ``feed`` any batch sizes; ``finish`` at the end of a log."""
 
-    def __init__(self, settings: PipelineSettings | None = None):
+    def __init__(self, settings: PipelineSettings | None = None, *, configured_sightings: bool = True):
+        """``configured_sightings``: the configured landmarks are sighted at this pipeline's first
+        rest; False after an autopilot reboot (the vehicle may have moved meanwhile: they are not
+        used, and the fixes say so)."""
         self.settings = settings if settings is not None else PipelineSettings()
+        self._configured_pending = configured_sightings
+        # sightings that can no longer be used, by landmark name: the note every later fix carries
+        self._lost: dict[str, str] = {} if configured_sightings else {
+            lm.name: not_used(lm.name, "was sighted before the autopilot rebooted")
+            for lm in self.settings.landmarks}
         self._counters = PipelineCounters()
         self._forced_done = 0  # forced-motion count of finished runs
         self._filled_done = 0  # and their filled samples
@@ -619,6 +701,8 @@ class Pipeline:
             if seg is None:
                 rec = run.recent
                 rec.push_row(row)
+                if run.carry is not None:
+                    run.carry.push_row(row)
                 if rec.size > 2 * run.hold + 64:
                     rec.drop(rec.size - run.hold)
             elif idx >= seg.first_used and seg.n_rest and seg.check is None:  # the common case
@@ -676,6 +760,8 @@ class Pipeline:
         run.turn.resume()  # nothing is integrated across the gap: neither rotation nor time
         if seg is None:  # a turn in it was not seen: the rests before cannot be joined to the next
             run.positions = []
+            if run.carry is not None:
+                run.carry.lose(f"was sighted before a gap of {dt:.2g} s in the IMU stream while moving")
         if seg is not None:
             seg.breaks.append(seg.n_rest)  # nor may the statistics' tapers
         if dt <= s.settle_s:
@@ -741,6 +827,8 @@ class Pipeline:
         if run is not None:
             if run.seg is not None:
                 self._close(run, "clock reset" if backwards else "gap", run.seg.last_t, events)
+            if run.carry is not None:
+                self._lose(run.carry.held, "was sighted before the IMU stream stopped while moving")
             self._forced_done += run.detector.forced_count
             self._filled_done += run.filler.filled
         self._run = None
@@ -831,9 +919,13 @@ class Pipeline:
                 self._close(run, "motion", tk, events)
             run.recent = _Rows(first=idx)
             push_current(run.recent)
+            if run.carry is not None:
+                push_current(run.carry)
             return
         if not routed:
             push_current(run.recent)
+            if run.carry is not None:
+                push_current(run.carry)
         if tr.kind == "moving":
             self._set_state("moving", tk, events)
             return
@@ -845,6 +937,7 @@ class Pipeline:
                                                     max_blocks=self.settings.estimate.batch_max_blocks))
         seg = _Segment(stats, tr.onset_index + run.trim, onset_t)
         seg.turn_ref = run.turn.reference()
+        self._arrive(run, seg)
         run.seg = seg
         run.recent = _Rows()
         self._set_state("collecting", tk, events)
@@ -858,6 +951,8 @@ class Pipeline:
     def _moving_rows(self, run: _Run, t, w, f, lo: int, hi: int, real=None) -> None:
         rec = run.recent
         rec.push(t, w, f, lo, hi, real)
+        if run.carry is not None:
+            run.carry.push(t, w, f, lo, hi, real)
         if rec.size > 2 * run.hold + 64:
             rec.drop(rec.size - run.hold)
 
@@ -945,7 +1040,7 @@ class Pipeline:
         the bias), the int16 truncation of the field included as the estimator takes it."""
         lsb2 = self._stream[1] ** 2 / 3.0
         return _Position(summary, summary.cov_omega_rad2_s2 + lsb2 * np.eye(3), seg.turn_ref, seg.onset_t,
-                         end_t_s)
+                         end_t_s, seg.followed_in)
 
     def _alignment(self, run: _Run, seg: _Segment, summary: SegmentSummary) -> MultiPosition | None:
         """The earlier rests of this run joined to this one (companion.nav.multiposition), when one
@@ -956,13 +1051,13 @@ class Pipeline:
         if not bias < EARTH_RATE_RAD_S:  # a gyro that sees no Earth rate through its bias: nothing to join
             return None
         t_ref, c_ref = seg.turn_ref
-        recent: list[_Position] = []  # the rests before this one, each a short move from the next
-        onset = seg.onset_t
+        recent: list[_Position] = []  # the rests before this one, each reached from the one before
+        followed = seg.followed_in  # by a motion followed, within max_carry_m (companion.carry)
         for q in reversed(run.positions):
-            if onset - q.end_t_s > MAX_MOTION_BETWEEN_S or t_ref - q.turn_ref[0] > MAX_POSITION_AGE_S:
+            if not followed or t_ref - q.turn_ref[0] > MAX_POSITION_AGE_S:
                 break
             recent.insert(0, q)
-            onset = q.onset_t_s
+            followed = q.followed_in
         if not recent:
             return None
         rests = [*recent, self._position(summary, seg, math.inf)]
@@ -990,30 +1085,89 @@ class Pipeline:
         if seg is None or self._state not in ("collecting", "fixed"):
             return [], (f"the vehicle is not at rest (state {self._state}): a bearing needs the heading "
                         "of a rest")
-        seg.sightings[landmark.name] = landmark
+        seg.held[landmark.name] = HeldSighting(landmark)
+        self._lost.pop(landmark.name, None)
         events: list[Event] = []
         if self._state == "fixed":
             self._transfer(seg, max(seg.transferred, seg.n_rest - run.trim))
             self._emit_fix(run, seg, False, events)
         return events, None
 
+    def _facts(self, run: _Run) -> StreamFacts:
+        return StreamFacts(self._stream[0], run.rate_hz, self._stream[1], self._stream[2], self._note,
+                           self._autopilot)
+
     def _emit_fix(self, run: _Run, seg: _Segment, final: bool, events) -> None:
         summary = seg.stats.summary()
-        facts = StreamFacts(self._stream[0], run.rate_hz, self._stream[1], self._stream[2],
-                            self._note, self._autopilot)
-        settings = self.settings
-        if seg.sightings:
-            named = {lm.name: lm for lm in settings.landmarks} | seg.sightings
-            settings = dataclasses.replace(settings, landmarks=tuple(named.values()))
-        fix = estimate_fix(summary, settings, facts, alignment=self._alignment(run, seg, summary))
+        facts = self._facts(run)
+        settings = dataclasses.replace(self.settings,
+                                       landmarks=tuple(h.effective() for h in seg.held.values()))
+        fix = estimate_fix(summary, settings, facts, alignment=self._alignment(run, seg, summary),
+                           carried=seg.held, not_used=tuple(self._lost.values()))
+        if seg.configured:
+            self._configured_pending = False
         seg.fixes += 1
         self._counters.fixes += 1
         self.last_fix = fix
         events.append(FixUpdate(fix, final))
 
+    # ------------------------------------------------------------------ sightings between rests
+
+    def _lose(self, held: dict[str, HeldSighting], why: str) -> None:
+        for name in held:
+            self._lost[name] = not_used(name, why)
+
+    def _arrive(self, run: _Run, seg: _Segment) -> None:
+        """A rest was acquired: the sightings it may use (the configured ones at the first rest,
+        else those carried through the motion since the last) and whether that motion was followed."""
+        if self._configured_pending:  # until a rest lasts min_rest_s (a fix): short stops do not count
+            seg.held = {lm.name: HeldSighting(lm) for lm in self.settings.landmarks}
+            seg.configured = True
+            for name in seg.held:
+                self._lost.pop(name, None)
+        c, run.carry = run.carry, None
+        if c is None:
+            return
+        motion, why = c.motion()
+        max_carry_m = self.settings.estimate.max_carry_m
+        kept, lost = carry(c.held, motion, why, max_carry_m)
+        seg.held = kept | seg.held
+        self._lost.update(lost)
+        seg.followed_in = motion is not None and motion.followed and motion.distance_m <= max_carry_m
+
+    def _departure(self, run: _Run, seg: _Segment, pending_outage: bool) -> _Carry:
+        """A rest ended with motion: what the next rest needs to follow it (the rest's attitude,
+        the sensor errors, its last samples, which were not used: the motion may begin in them)."""
+        limit = int(MAX_CARRY_MOTION_S * run.rate_hz)
+        if seg.stats.n < 2:
+            return _Carry(seg.held, None, ImuErrors(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), limit,
+                          "was sighted at a rest too short to level")
+        summary = seg.stats.summary()
+        s = self.settings
+        t_rest = max(summary.duration_s, run.period_s)
+        errors = ImuErrors(gyro_bias_rad_s(s), accel_bias_m_s2(s), scale_error(s.gyro_scale_ppm),
+                           scale_error(s.accel_scale_ppm),
+                           float(np.trace(summary.cov_omega_rad2_s2)) / 3.0 * t_rest,
+                           float(np.trace(summary.cov_f_m2_s4)) / 3.0 * t_rest)
+        if pending_outage:
+            return _Carry(seg.held, None, errors, limit, _ENDED["outage"])
+        fix = self.last_fix if seg.fixes else estimate_fix(
+            summary, dataclasses.replace(s, landmarks=()), self._facts(run))
+        deg = (fix.lat_deg, fix.roll_deg, fix.pitch_deg, fix.heading_deg)
+        start = None
+        if all(math.isfinite(x) for x in deg):
+            start = RestAttitude(*(math.radians(x) for x in deg), math.radians(fix.sigma_heading_deg),
+                                 float(np.linalg.norm(summary.f_b_m_s2)))
+        c = _Carry(seg.held, start, errors, limit)
+        if seg.fifo.size:
+            tt, ww, ff, real = seg.fifo.pop(seg.fifo.size)
+            c.push(tt, ww, ff, 0, tt.shape[0], real)
+        return c
+
     def _close(self, run: _Run, cause: str, end_t: float, events) -> None:
         seg = run.seg
         run.seg = None
+        pending = seg.check is not None
         if seg.check is not None:  # ended before its outage test: nothing after the outage counts
             seg.n_rest = seg.check.first
             end_t = min(end_t, seg.check.t_start_s)
@@ -1025,6 +1179,13 @@ class Pipeline:
             if seg.turn_ref is not None and cause == "motion":  # a rest the next ones can turn from
                 kept = [*run.positions, self._position(stats.summary(), seg, end_t)]
                 run.positions = kept[-MAX_POSITIONS:]
+        if seg.configured and not seg.fixes:  # too short a stop: the configured ones wait for the next
+            configured = set(self.settings.landmarks)
+            seg.held = {n: h for n, h in seg.held.items() if h.landmark not in configured}
+        if cause == "motion":  # the motion that begins here is followed to the next rest
+            run.carry = self._departure(run, seg, pending)
+        else:
+            self._lose(seg.held, _ENDED[cause])
         self._counters.segments += 1
         events.append(SegmentEnded(seg.onset_t, end_t, stats.t_first_s, stats.t_last_s, stats.n_real,
                                    cause))  # the samples that arrived, as Fix.samples counts them

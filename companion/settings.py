@@ -67,6 +67,9 @@ class EstimateSettings:
     batch_block_s: float = spec(
         2.0, lo=0.01, hi=3600.0, doc="hop between the Hann humps of the batch-means covariance, s")
     batch_max_blocks: int = spec(64, lo=16, hi=100000, doc="block means kept before neighbours merge (even)")
+    max_carry_m: float = spec(
+        100.0, lo=0.0, hi=1e5, doc="a sighting is used at a later rest only if the vehicle moved at most "
+                                   "this far since (and the motion was followed), m")
     multi_position: bool = spec(True, doc="join a rest to the earlier ones of the run at other headings "
                                 "(a turn between them): the horizontal gyro bias comes out")
 
@@ -110,6 +113,10 @@ class PipelineSettings:
     gyro_bias_deg_h: float | None = spec(
         None, lo=0.0, hi=1e6, doc="1-sigma residual gyro bias, deg/h; None = unknown: consumer MEMS")
     accel_bias_mg: float | None = spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias, mg")
+    gyro_scale_ppm: float | None = spec(
+        None, lo=0.0, hi=1e6, doc="1-sigma gyro scale-factor error, ppm; None = unknown: consumer MEMS")
+    accel_scale_ppm: float | None = spec(
+        None, lo=0.0, hi=1e6, doc="1-sigma accelerometer scale-factor error, ppm; None = consumer MEMS")
     landmarks: tuple[Landmark, ...] = spec((), doc="sighted landmarks (companion.nav.Landmark)")
     alt_m: float | None = spec(None, lo=-500.0, hi=9000.0, doc="site altitude, m above MSL")
     max_sigma_m: float = spec(5000.0, lo=0.0, hi=1e7, doc="no valid fix above this horizontal 1-sigma, m")

@@ -177,8 +177,9 @@ def test_px4_logs_bias_subtraction_is_read_from_the_log_and_said_in_px4_terms(tm
 def test_two_positions_remove_the_horizontal_gyro_bias(tmp_path, turn_deg, turn_s):
     """Two rests of 5 min joined by a turn about the vertical, a bias-dominated gyro (0.02 deg/h,
     ARW 0.0003 deg/sqrt(h)): the second rest's heading error at most 0.3x its one-position error
-    and within 4 sigma. A turn of 20 deg adds too little, and 90 s of motion between the rests is
-    more than a turn in place (the vehicle may have driven away): one-position."""
+    and within 4 sigma. A turn of 20 deg adds too little: one-position. A slow turn (90 s) is joined
+    as well: the strapdown integration shows that the vehicle stayed where it was; with
+    max_carry_m 0 no motion is small enough, and the rests stay apart."""
     path, cfg_path, truth = simulate(
         tmp_path, "two", "--grade", "navigation", "--gyro-bias-deg-h", "0.02", "--gyro-arw-deg-rth", "0.0003",
         "--duration", "600", "--turn", str(turn_deg), "--turn-duration", str(turn_s), "--rate", "50",
@@ -186,9 +187,11 @@ def test_two_positions_remove_the_horizontal_gyro_bias(tmp_path, turn_deg, turn_
     one = replay(path, cfg_path, estimate={"multi_position": False}).fixes
     two = replay(path, cfg_path).fixes
     assert [f.alignment for f in one] == ["one-position"] * 2
-    if turn_deg < 60 or turn_s > 60:
+    if turn_deg < 60:
         assert [f.alignment for f in two] == ["one-position"] * 2
         return
+    apart = replay(path, cfg_path, estimate={"max_carry_m": 0.0}).fixes
+    assert [f.alignment for f in apart] == ["one-position"] * 2
     assert [f.alignment for f in two] == ["one-position", "two-position"]
     true_heading = truth["scenario"]["heading_deg"] + turn_deg
     err_one = abs((one[1].heading_deg - true_heading + 180) % 360 - 180)
