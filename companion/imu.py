@@ -95,6 +95,8 @@ class ImuIngest:
 
     def __init__(self, *, system_id: int | None = None, add_back_offsets: bool = True) -> None:
         self.system_id = system_id
+        # IMU messages of other autopilots, left out: (message, system id) -> count
+        self.other_systems: dict[tuple[str, int], int] = {}
         self.add_back_offsets = add_back_offsets
         self.streams: dict[StreamKey, _Stream] = {}
         # (sysid, name) -> every (value, byte position it arrived at), in arrival order: offsets
@@ -189,6 +191,10 @@ class ImuIngest:
                 self.system_id = int(a["_sysid"][0])
             mine = a["_sysid"] == self.system_id
             if not mine.all():  # copying a structured array is the costly part: only when needed
+                ids, counts = np.unique(a["_sysid"][~mine], return_counts=True)
+                for sysid, count in zip(ids.tolist(), counts.tolist(), strict=True):
+                    key = (message, int(sysid))
+                    self.other_systems[key] = self.other_systems.get(key, 0) + int(count)
                 a = a[mine]
             ids = a["id"] if "id" in a.dtype.names else np.zeros(a.shape[0], np.uint8)
             group = a["_compid"].astype(np.int64) * 256 + ids  # one stream per component and IMU id

@@ -35,8 +35,9 @@ SIGHTINGS_MAX_BYTES = 1 << 20
 
 
 @dataclasses.dataclass
-class _Gnss:
-    """GNSS positions in the log (tlog time, deg, m): GPS_RAW_INT 3D fixes, else GLOBAL_POSITION_INT."""
+class _GnssLog:
+    """One vehicle's GNSS positions (tlog time, deg, m): GPS_RAW_INT 3D fixes, else
+    GLOBAL_POSITION_INT."""
 
     source: str = ""
     log_usec: list[np.ndarray] = dataclasses.field(default_factory=list)
@@ -44,22 +45,20 @@ class _Gnss:
     lon_deg: list[np.ndarray] = dataclasses.field(default_factory=list)
     alt_m: list[np.ndarray] = dataclasses.field(default_factory=list)
 
-    def take(self, arrays: dict[str, np.ndarray]) -> None:
-        for name in ("GPS_RAW_INT", "GLOBAL_POSITION_INT"):
-            a = arrays.get(name)
-            if a is None or not a.size or (self.source and self.source != name):
-                continue
-            ok = (a["lat"] != 0) | (a["lon"] != 0)
-            if name == "GPS_RAW_INT":
-                ok &= a["fix_type"] >= 3
-            if not ok.any():
-                continue
-            a = a[ok]
-            self.source = name
-            self.log_usec.append(a["_log_usec"].astype(np.int64))
-            self.lat_deg.append(a["lat"] * 1e-7)
-            self.lon_deg.append(a["lon"] * 1e-7)
-            self.alt_m.append(a["alt"] * 1e-3)
+    def take(self, name: str, a: np.ndarray) -> None:
+        if self.source and self.source != name:
+            return
+        ok = (a["lat"] != 0) | (a["lon"] != 0)
+        if name == "GPS_RAW_INT":
+            ok &= a["fix_type"] >= 3
+        if not ok.any():
+            return
+        a = a[ok]
+        self.source = name
+        self.log_usec.append(a["_log_usec"].astype(np.int64))
+        self.lat_deg.append(a["lat"] * 1e-7)
+        self.lon_deg.append(a["lon"] * 1e-7)
+        self.alt_m.append(a["alt"] * 1e-3)
 
     def reference(self, t0_usec: int, t1_usec: int) -> tuple[float, float, float, int] | None:
         """Median GNSS position over a tlog-time span: (lat, lon, alt, count) or None."""
@@ -79,6 +78,24 @@ class _Gnss:
             sorted_median(self.alt_m[0][m]),
             int(m.sum()),
         )
+
+
+@dataclasses.dataclass
+class _Gnss:
+    """The GNSS of every vehicle (system id) in the log: a fix is compared with its own vehicle's."""
+
+    systems: dict[int, _GnssLog] = dataclasses.field(default_factory=dict)
+
+    def take(self, arrays: dict[str, np.ndarray]) -> None:
+        for name in ("GPS_RAW_INT", "GLOBAL_POSITION_INT"):
+            a = arrays.get(name)
+            if a is None or not a.size:
+                continue
+            for sysid in np.unique(a["_sysid"]).tolist():
+                self.systems.setdefault(int(sysid), _GnssLog()).take(name, a[a["_sysid"] == sysid])
+
+    def of(self, sysid: int) -> _GnssLog:
+        return self.systems.get(sysid) or _GnssLog()
 
 
 def _by_sender(a: np.ndarray):
@@ -280,7 +297,9 @@ def replay_log(path: str | Path, cfg: Config, *, progress: TextIO | None = None,
     chosen = best_stream((k for k, s in ingest.streams.items() if s.samples), cfg.imu.message)
     epochs_fixes = finals.get(chosen, []) if chosen else []
     epochs_fixes = [(ep, _with_altitude(fix, cfg, ingest, chosen, ep, baros)) for ep, fix in epochs_fixes]
-    summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss)
+    summary = _summary(path, cfg, counters, ingest, chosen, epochs_fixes,
+                       gnss.of(chosen.sysid) if chosen else _GnssLog())
+    summary.update(_left_out(ingest, chosen, gnss))
     done = pipelines.counters(chosen) if chosen is not None else None
     summary["pipeline"] = dataclasses.asdict(done) if done is not None else {}
     if sightings:
@@ -311,7 +330,19 @@ def load_sightings(path: str | Path, cfg: Config) -> list[Sighting]:
     return out
 
 
-def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss) -> dict[str, Any]:
+def _left_out(ingest: ImuIngest, chosen: StreamKey | None, gnss: _Gnss) -> dict[str, Any]:
+    """The IMU streams and the vehicles (system ids) the replay did not use: a log of a fleet
+    holds many, and only the chosen one's fixes and GNSS are compared."""
+    streams = sorted(k.label() for k, st in ingest.streams.items() if st.samples and k != chosen)
+    others = sorted(ingest.other_systems.items(), key=lambda kv: (kv[0][1], kv[0][0]))
+    streams += [f"{message} from system {sysid} ({count} messages)" for (message, sysid), count in others]
+    systems = ({k.sysid for k, st in ingest.streams.items() if st.samples} | set(gnss.systems)
+               | {sysid for _, sysid in ingest.other_systems})
+    return {"imu_streams_left_out": streams,
+            "systems_left_out": sorted(systems - ({chosen.sysid} if chosen else set()))}
+
+
+def _summary(path, cfg, counters, ingest, chosen, epochs_fixes, gnss: _GnssLog) -> dict[str, Any]:
     fixes = [fix for _, fix in epochs_fixes]
     streams = {}
     for key, s in sorted(ingest.streams.items()):
@@ -361,6 +392,18 @@ def _link_line(s: dict[str, Any]) -> str:
     return ", ".join(f"{n} {what}" for what, n in words if n)
 
 
+def _ranges(ids: list[int]) -> str:
+    """[1, 2, 3, 5] -> "1-3, 5"."""
+    out, start = [], None
+    for i, x in enumerate(ids):
+        if start is None:
+            start = x
+        if i + 1 == len(ids) or ids[i + 1] != x + 1:
+            out.append(str(start) if start == x else f"{start}-{x}")
+            start = None
+    return ", ".join(out)
+
+
 def format_table(result: ReplayResult) -> str:
     """A readable table of the fixes and the summary (the default, non-JSON output)."""
     s = result.summary
@@ -369,6 +412,12 @@ def format_table(result: ReplayResult) -> str:
         f"IMU: {s['imu_stream'] or 'none'}, {s['imu_samples']} samples; {s['segments']} stationary "
         f"segment(s), {s['valid_fixes']} valid fix(es)",
     ]
+    if s.get("systems_left_out"):
+        lines.append(f"left out: the IMU and GNSS of system(s) {_ranges(s['systems_left_out'])} "
+                     f"({len(s['imu_streams_left_out'])} other IMU stream(s)): this table is "
+                     f"{s['imu_stream']}'s alone")
+    elif s.get("imu_streams_left_out"):
+        lines.append(f"left out: IMU stream(s) {', '.join(s['imu_streams_left_out'])}")
     for name, st in s["imu_streams"].items():
         if st["gyro_calibration"]:
             lines.append(f"  {name}: {st['gyro_calibration']}")

@@ -18,7 +18,7 @@ from pymavlink import mavutil
 
 from companion.cli import main as companion_main
 from companion.config import load_config, parse_config
-from companion.replay import replay_log
+from companion.replay import format_table, replay_log
 from sitl_replay.cli import main as sitl_main
 
 ROOT = Path(__file__).parent.parent
@@ -396,3 +396,35 @@ def test_nested_comparison_catches_a_real_change_and_forgives_last_bits():
     changed[-1]["gnss_errors"][0]["error_sigmas"] = value * (1 + 1e-4)
     with pytest.raises(AssertionError, match=r"error_sigmas"):
         assert_close_nested(changed, want)
+
+
+def test_a_log_of_several_vehicles_compares_the_chosen_ones_fix_with_its_own_gnss(tmp_path):
+    """Three autopilots (system ids 13, 14, 15) in one log, the others 200 km away: the replay uses
+    the first seen, compares its fix with its own GPS_RAW_INT only, and lists what it left out."""
+    import dataclasses as dc
+
+    from companion.wire.frames import Stream, encode_tlog
+    from sitl_replay.grades import grade as imu_grade
+    from sitl_replay.imu import simulate as sim_imu
+    from sitl_replay.messages import MessageOptions, to_messages
+    from sitl_replay.scenario import Scenario
+
+    streams = []
+    for k, sysid in enumerate((13, 14, 15)):
+        scn = Scenario(lat_deg=48.45 + 2.0 * k, lon_deg=30.52, alt_m=150.0, heading_deg=37.0,
+                       stationary_s=120.0, boot_s=2.0, drive_off_s=2.0)
+        sim = sim_imu(scn, imu_grade("navigation"), 50.0, seed=k)
+        opts = MessageOptions(start_epoch_usec=1_735_689_600_000_000 + 1000 * k)
+        for s in to_messages(sim, opts):
+            streams.append(Stream(s.name, s.log_time_usec, s.fields, sysid=sysid, compid=s.compid))
+    path = tmp_path / "fleet.tlog"
+    path.write_bytes(encode_tlog(streams))
+    cfg = load_config(ROOT / "configs" / "sample.toml")
+    cfg = dc.replace(cfg, estimate=dc.replace(cfg.estimate, min_rest_s=30.0))
+    result = replay_log(path, cfg)
+    s = result.summary
+    assert s["imu_stream"].endswith("from system 13/1")
+    assert s["systems_left_out"] == [14, 15] and len(s["imu_streams_left_out"]) == 2
+    (err,) = s["gnss_errors"]  # against system 13's own GNSS: metres to kilometres, not 200 km
+    assert err["gnss_lat_deg"] == pytest.approx(48.45, abs=1e-3)
+    assert "left out: the IMU and GNSS of system(s) 14-15 (2 other IMU stream(s))" in format_table(result)
