@@ -371,3 +371,51 @@ def test_open_failure_does_not_raise():
         assert link.state == "closed" and r.batch is None
     finally:
         link.close()
+
+
+def test_a_listening_link_speaks_to_its_autopilot_only_and_drops_strangers_unread():
+    """udpin: a stranger that sends one byte to the port hears nothing the service sends (pymavlink's
+    udpin copied every send to every address that ever wrote to it: HEARTBEAT, origin, GPS_INPUT);
+    a flood of garbage from 2000 source ports is counted and dropped, and the autopilot's IMU goes on."""
+    import socket
+
+    port = free_udp_port()
+    link = MavlinkLink(LinkSettings(url=f"udpin:127.0.0.1:{port}", imu_messages=("HIGHRES_IMU",), imu_rate_hz=50))
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    stranger.setblocking(False)
+    tx = Senders(port)
+    link.open()
+    try:
+        stranger.sendto(b"\x00", ("127.0.0.1", port))  # before the autopilot: the address is known
+        link.poll(0.05)
+        tx.send((3, 1), hb(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA))
+        locked, _ = poll_until(link, last("autopilot"), 2.0)
+        assert locked == (3, 1) and link.status()["peer"].startswith("127.0.0.1:")
+        flood = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(20)]
+        got = []
+        try:
+            for k in range(100):
+                for s in flood:  # 20 sockets x 100 rounds = 2000 datagrams, each its own address
+                    s.sendto(bytes([0xFD, 9, 0, 0, k % 256, 3, 1, 0, 0, 0]) + b"junk", ("127.0.0.1", port))
+                tx.send((3, 1), highres(5000 + k))
+                if k % 10 == 9:
+                    got += link.poll(0.01).decode("HIGHRES_IMU")["time_usec"].tolist()
+            end = time.monotonic() + 1.0
+            while time.monotonic() < end and len(got) < 100:
+                got += link.poll(0.05).decode("HIGHRES_IMU")["time_usec"].tolist()
+        finally:
+            for s in flood:
+                s.close()
+        assert got == [5000 + k for k in range(100)]
+        for _ in range(3):  # our heartbeats, stream requests: to the autopilot alone
+            link.poll(0.4)
+            link.send(m.MAVLink_command_long_message(3, 1, m.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0, 1, 2, 3))
+        assert [msg.get_type() for msg in tx.peer.pump(0.2)].count("HEARTBEAT") >= 1
+        with pytest.raises(BlockingIOError):
+            stranger.recvfrom(65536)
+        assert link.status()["stranger_datagrams"] >= 1900  # (a few may precede the lock)
+    finally:
+        link.close()
+        tx.close()
+        stranger.close()

@@ -245,6 +245,61 @@ class _StreamRequest:
 CONNECT_TIMEOUT_S = 1.0
 
 
+class _UdpPeer:
+    """A listening UDP socket that speaks to one peer only: the address the locked autopilot's
+    HEARTBEAT came from. pymavlink's udpin link remembers every address that ever sent it a
+    datagram and copies each send to all of them, so one byte from a stranger was enough to hear
+    the origin and GPS_INPUT the service sends its autopilot. Before the lock each datagram is
+    looked at for heartbeats (who sends from where); once the peer is known, a datagram from any
+    other address is counted and dropped unread. When the link is lost the socket is opened
+    again and the peer learnt again, from the locked autopilot's next heartbeat."""
+
+    HEARD_MAX = 64  # (sysid, compid) -> address remembered before the lock (a flood cannot grow it)
+
+    def __init__(self, sock: socket.socket, locked: tuple[int, int] | None) -> None:
+        self.sock = sock
+        self.locked = locked
+        self.peer: tuple[str, int] | None = None
+        self.heard: dict[tuple[int, int], tuple[str, int]] = {}
+        self.strangers = 0  # datagrams dropped: not from the peer
+
+    def lock(self, ids: tuple[int, int]) -> None:
+        self.locked = ids
+        self.peer = self.heard.get(ids)
+
+    def write(self, buf: bytes) -> None:
+        if self.peer is not None:
+            with contextlib.suppress(OSError):
+                self.sock.sendto(buf, self.peer)
+
+    def _learn(self, data: bytes, addr: tuple[str, int]) -> None:
+        batch = StreamParser().feed(data, 0)
+        for i in np.flatnonzero(batch.msg_id == mavlink2.MAVLINK_MSG_ID_HEARTBEAT).tolist():
+            ids = (int(batch.sysid[i]), int(batch.compid[i]))
+            if ids not in self.heard and len(self.heard) >= self.HEARD_MAX:
+                self.heard.pop(next(iter(self.heard)))
+            self.heard[ids] = addr
+            if ids == self.locked:
+                self.peer = addr
+
+    def recv(self) -> bytes:
+        """The next datagram from the peer (before the lock: from anyone); b"" when none is queued."""
+        for _ in range(4096):  # bounded: strangers cannot keep us here
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return b""
+            except OSError:
+                return b""
+            if self.peer is None:
+                self._learn(data, addr)
+                return data
+            if addr == self.peer:
+                return data
+            self.strangers += 1
+        return b""
+
+
 @contextlib.contextmanager
 def _connect_timeout(timeout_s: float | None):
     """pymavlink's tcp: connects a blocking socket with no timeout: to a host that does not
@@ -284,6 +339,7 @@ class MavlinkLink:
         self._connect = connect
         self._recorder = recorder
         self._conn: Any = None
+        self._udp: _UdpPeer | None = None  # a listening UDP link: its one peer
         self._mav: mavlink2.MAVLink | None = None
         # Signatures are checked once, here; control frames are then decoded without a key.
         self._decoder = mavlink2.MAVLink(None)
@@ -306,6 +362,7 @@ class MavlinkLink:
             "losses": 0,
             "reopens": 0,
             "open_failures": 0,
+            "stranger_datagrams": 0,
         }
 
     # --- state -----------------------------------------------------------------------------------
@@ -321,7 +378,12 @@ class MavlinkLink:
         return self._state
 
     def status(self) -> dict[str, Any]:
-        return {"state": self._state, "autopilot": self._autopilot, **self.counters}
+        counters = dict(self.counters)
+        if self._udp is not None:
+            counters["stranger_datagrams"] += self._udp.strangers
+        peer = self._udp.peer if self._udp is not None else None
+        return {"state": self._state, "autopilot": self._autopilot, **counters,
+                **({"peer": f"{peer[0]}:{peer[1]}"} if peer is not None else {})}
 
     # --- opening -------------------------------------------------------------------------------
 
@@ -344,14 +406,18 @@ class MavlinkLink:
             events.append(LinkEvent(now, "open_failed", f"{s.url}: {exc}"))
             return
         # mavutil's codec is MAVLink 1 unless MAVLINK20 is in os.environ; a MAVLink 2 codec of
-        # our own sends v2 (needed for signing) without touching the environment.
-        mav = mavlink2.MAVLink(conn, srcSystem=s.source_system, srcComponent=s.source_component)
+        # our own sends v2 (needed for signing) without touching the environment. A listening
+        # UDP link writes to its one peer (_UdpPeer), never to everyone who sent it a datagram.
+        udp = None
+        if isinstance(conn, mavutil.mavudp) and conn.udp_server:
+            udp = _UdpPeer(conn.port, self._autopilot)
+        mav = mavlink2.MAVLink(udp or conn, srcSystem=s.source_system, srcComponent=s.source_component)
         mav.robust_parsing = True
         conn.mav = mav
         key = s.signing_key()
         if key is not None:
             conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
-        self._conn, self._mav = conn, mav
+        self._conn, self._mav, self._udp = conn, mav, udp
         self._parser = StreamParser()  # a half frame from the old connection must not survive
         self._parsed_bytes = 0
         self._next_hb_s = now
@@ -371,7 +437,9 @@ class MavlinkLink:
         if self._conn is not None:
             with contextlib.suppress(OSError):
                 self._conn.close()
-        self._conn, self._mav = None, None
+        if self._udp is not None:
+            self.counters["stranger_datagrams"] += self._udp.strangers
+        self._conn, self._mav, self._udp = None, None, None
 
     def close(self) -> None:
         self._drop_connection()
@@ -476,6 +544,8 @@ class MavlinkLink:
         return bytes(out)
 
     def _recv_once(self, conn: Any) -> bytes:
+        if self._udp is not None:
+            return self._udp.recv()
         port = getattr(conn, "port", None)
         if isinstance(conn, mavutil.mavtcp) and port is not None:
             # Read the socket directly: pymavlink's recv() prints on EOF and spins afterwards.
@@ -547,6 +617,8 @@ class MavlinkLink:
                 hb = self._decode(batch, i)
                 if hb is not None and _heartbeat_is_autopilot(hb):
                     self._autopilot = ids
+                    if self._udp is not None:
+                        self._udp.lock(ids)
                     self._next_hb_s = now  # introduce ourselves at once (udpin learns its peer now)
                     events.append(LinkEvent(now, "locked", f"autopilot {ids[0]}/{ids[1]} type {hb.type}"))
                     break
