@@ -380,7 +380,9 @@ def test_a_listening_link_speaks_to_its_autopilot_only_and_drops_strangers_unrea
     import socket
 
     port = free_udp_port()
-    link = MavlinkLink(LinkSettings(url=f"udpin:127.0.0.1:{port}", imu_messages=("HIGHRES_IMU",), imu_rate_hz=50))
+    link = MavlinkLink(
+        LinkSettings(url=f"udpin:127.0.0.1:{port}", imu_messages=("HIGHRES_IMU",), imu_rate_hz=50)
+    )
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     stranger.bind(("127.0.0.1", 0))
     stranger.setblocking(False)
