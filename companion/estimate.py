@@ -188,6 +188,13 @@ def _bias_floor(cov: np.ndarray, data: np.ndarray) -> np.ndarray:
     return cov - data
 
 
+def _sigma_floor_m(fused: FusedFix, summary: SegmentSummary, cov_w: np.ndarray, cov_f: np.ndarray) -> float:
+    """Horizontal 1-sigma of this fix with the batch-means part gone: the T -> inf limit of
+    _time_to_valid_s's model, what an endless rest at this pose reaches."""
+    return fused.linearization.horizontal_sigma_m(
+        _bias_floor(cov_w, summary.cov_omega_rad2_s2), _bias_floor(cov_f, summary.cov_f_m2_s4))
+
+
 def _time_to_valid_s(fused: FusedFix, summary: SegmentSummary, cov_w: np.ndarray, cov_f: np.ndarray,
                      settings: PipelineSettings) -> float | None:
     """IMU seconds still needed at rest for the horizontal 1-sigma to meet max_sigma_m (the batch-
@@ -235,7 +242,9 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
     # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
     unknown = not _linear_ok(summary.omega_b_rad_s, cov_w)
     time_to_valid: float | None = None
+    floor = math.inf
     if fused is not None and sol is not None:
+        floor = _sigma_floor_m(fused, summary, cov_w, cov_f)
         if not settings.landmarks:
             reasons.append("no landmark configured: longitude unknown")
             waiting_helps = False
@@ -258,8 +267,6 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         if waiting_helps:
             time_to_valid = _time_to_valid_s(fused, summary, cov_w, cov_f, settings)
             if time_to_valid is None:
-                floor = fused.linearization.horizontal_sigma_m(
-                    _bias_floor(cov_w, summary.cov_omega_rad2_s2), _bias_floor(cov_f, summary.cov_f_m2_s4))
                 b_g = gyro_bias_rad_s(settings) / DEG_PER_H_TO_RAD_S
                 b_a = accel_bias_m_s2(settings) / STANDARD_GRAVITY_M_S2 * 1e3
                 reasons.append(f"a longer rest cannot make it valid: the residual bias alone (gyro "
@@ -280,6 +287,8 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         landmarks_used=list(fused.landmarks_used) if fused is not None else [],
         alignment="one-position" if alignment is None else "two-position",
         time_to_valid_s=time_to_valid,
+        # cov_w >= its floor: where the fix's own gyro direction is known, the floor's is too
+        sigma_floor_m=None if unknown else _opt(floor),
         notes="; ".join(sol.problems) if sol is not None and sol.landmark is not None else "",
     )
     if sol is None:

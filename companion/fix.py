@@ -55,6 +55,10 @@ class Fix:
     # lasts min_rest_s: 0 when met, None when waiting cannot make the fix valid (reason says why)
     time_to_valid_s: float | None = None
     notes: str = ""  # what the fix left out or could not test, in words (does not make it invalid)
+    # Horizontal 1-sigma the residual biases alone give: what an endless rest at this pose reaches
+    # (time_to_valid_s's model: the batch-means part falls as 1/T, this floor stays). None when it
+    # cannot be computed (no solution, or a first-order sigma that means nothing).
+    sigma_floor_m: float | None = None
 
     @property
     def sigma_horizontal_m(self) -> float:
