@@ -88,7 +88,13 @@ class InjectConfig:
     gps_input_rate_hz: float = spec(5.0, lo=1.0, hi=50.0)
     accuracy_scale: float = spec(1.0, lo=1.0, hi=1e3, doc="report accuracy x this (never below 1)")
     satellites_visible: int = spec(10, lo=0, hi=255, doc="GPS_INPUT satellite count (none are used)")
-    origin_wait_s: float = spec(0.0, lo=0.0, hi=86400.0, doc="rest after the first good fix, before origin")
+    # The EKF origin is kept for the whole boot: a valid fix becomes it once its rest has lasted
+    # origin_wait_s (IMU seconds from the rest's start, not from its first valid fix) or its
+    # 1-sigma is within 10 % of its floor (companion.service.inject.origin_rule). 120 s: ~60
+    # two-second batch means behind the covariance (sigma scatter ~9 %, ~16 % at 40 s), past the
+    # 40-100 s where lossy links gave valid fixes far outside their sigmas; home waits for it.
+    origin_wait_s: float = spec(120.0, lo=0.0, hi=86400.0,
+                                doc="IMU s of rest before a fix may become the origin (or 10 % of its floor)")
 
     @property
     def modes(self) -> frozenset[str]:

@@ -393,20 +393,125 @@ def test_hold_keeps_a_lost_command_and_its_fix_motion_after_it_does_not():
     assert inj.outcomes["origin"].reason == "fix predates the last motion"
 
 
-def test_origin_waits_for_a_better_fix_when_asked():
-    inj = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=30.0))
-    first = make_fix(sigma_north_m=3000.0)
-    assert not inj.update(first, True, 50.0, TARGET).messages  # good enough, but wait
-    assert "origin_wait_s = 30 s" in inj.outcomes["origin"].reason
-    assert not [m for t in steps(50.05, 70.0) for m in inj.update(first, True, t, TARGET).messages]
-    inj.update(first, False, 70.0, TARGET)  # drove off: the wait starts again at the next rest
-    second = make_fix(sigma_north_m=3000.0, t_start_s=72.0, t_end_s=75.0)
-    assert not [m for t in steps(75.0, 104.9) for m in inj.update(second, True, t, TARGET).messages]
-    better = make_fix(lat_deg=50.46, sigma_north_m=900.0, t_start_s=72.0, t_end_s=104.0)
-    (msg,) = inj.update(better, True, 105.0, TARGET).messages  # 30 s into this rest: the newest fix
-    assert msg.command == 611 and msg.x == round(50.46e7)
-    with pytest.raises(ValueError, match="origin_wait_s"):
-        InjectSettings(origin_wait_s=-1.0)
+# --- which fix becomes the origin (kept for the whole boot) ------------------------------------
+
+FLOOR_M = 40.0  # what an endless rest reaches
+REST_START_S = 10.0
+
+
+def shrinking_fix(rest_s: float, noise_m2_s: float, **kw):
+    """The fix after rest_s of rest when the batch-means part of its variance falls as 1/T above the
+    bias floor (companion.nav.fusion.rest_time_to_sigma_s): sigma^2 = floor^2 + noise_m2_s / T."""
+    sigma = math.sqrt(FLOOR_M**2 + noise_m2_s / rest_s)
+    return make_fix(ellipse_major_m=sigma, ellipse_minor_m=sigma / 3, sigma_north_m=sigma,
+                    sigma_east_m=sigma, sigma_floor_m=FLOOR_M, t_start_s=REST_START_S,
+                    t_end_s=REST_START_S + rest_s, **kw)  # fmt: skip
+
+
+def rest_run(inj: Injector, noise_m2_s: float, rests_s, answer=lambda m: []):
+    """Each rest_s a new fix at IMU time t_end + 1 s; the autopilot answers via answer(msg).
+    Returns [(rest_s, fix, [messages])]."""
+    out = []
+    for rest_s in rests_s:
+        fix = shrinking_fix(rest_s, noise_m2_s)
+        t = fix.t_end_s + 1.0
+        msgs = [roundtrip(m) for m in inj.update(fix, True, t, TARGET).messages]
+        for m in msgs:
+            for reply in answer(m):
+                inj.on_message(reply, t + 0.01)
+        out.append((rest_s, fix, msgs))
+    return out
+
+
+def test_origin_waits_past_the_first_valid_fix_until_the_sigma_nears_its_floor():
+    """A rest whose 1-sigma shrinks toward a 40 m floor: valid from 10 s on, but the origin goes
+    out only at the first fix within 10 % of the floor, i.e. noise / T <= (1.1^2 - 1) floor^2 (the
+    1/T model solved for T), long before origin_wait_s; GPS_INPUT follows every fix meanwhile."""
+    noise = 20_000.0  # m^2 s: sigma 60 m at 10 s of rest
+    crossing_s = noise / ((1.1**2 - 1.0) * FLOOR_M**2)  # 59.5 s
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "gps_input"}), origin_wait_s=120.0))
+    run = rest_run(inj, noise, [10.0 + k for k in range(80)])
+    assert run[0][1].valid and run[0][1].sigma_horizontal_m > 59.0  # the first valid fix...
+    origin = [(r, f, m) for r, f, ms in run for m in ms if m.get_type() == "COMMAND_INT"]
+    (rest_s, fix, msg), *_ = origin
+    assert crossing_s <= rest_s < crossing_s + 1.0  # ...is not the origin: the first one near the floor is
+    assert (msg.x, msg.y) == (round(fix.lat_deg * 1e7), round(fix.lon_deg * 1e7))
+    assert fix.sigma_horizontal_m <= 1.1 * FLOOR_M < shrinking_fix(rest_s - 1.0, noise).sigma_horizontal_m
+    st = inj.status()
+    assert st["origin_rule"] == "sigma_floor" and "within 10 % of the 40.0 m" in st["origin_rule_reason"]
+    # GPS_INPUT did not wait: one per fix from the first valid one, each with that fix's accuracy
+    gps = [(f, m) for _, f, ms in run for m in ms if m.get_type() == "GPS_INPUT"]
+    assert len(gps) == len(run) and gps[0][0] is run[0][1]
+    assert all(m.horiz_accuracy == pytest.approx(f.sigma_horizontal_m, rel=1e-6) for f, m in gps)
+
+
+def test_origin_goes_out_when_the_rest_lasts_origin_wait_s():
+    """A floor far below reach (noise dominates for hours): the rest's length decides, counted
+    from the rest's start (t_start_s), not from its first valid fix."""
+    noise = 1e8  # m^2 s: 3.2 km at 10 s, 0.9 km at 120 s, near the 40 m floor only after days
+    inj = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=120.0))
+    run = rest_run(inj, noise, [10.0, 60.0, 119.0, 119.999])
+    assert not [ms for _, _, ms in run if ms] and inj.status()["origin_rule"] is None
+    assert inj.outcomes["origin"].reason.startswith("waiting for a sharper fix (the origin is set once "
+                                                    "per boot): until the rest lasts origin_wait_s = 120 s")
+    ((_, _, sent),) = rest_run(inj, noise, [120.0])
+    assert [m.command for m in sent] == [MAV_CMD_DO_SET_GLOBAL_ORIGIN]
+    assert inj.status()["origin_rule"] == "origin_wait_s"
+    assert inj.status()["origin_rule_reason"] == "rest of 120.0 s >= origin_wait_s 120 s"
+    # origin_wait_s = 0: the first valid fix, as before the rule
+    first = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=0.0))
+    assert [r for r, _, ms in rest_run(first, noise, [10.0, 11.0]) if ms] == [10.0, 11.0]  # sent, retried
+
+
+@pytest.mark.parametrize("above", [False, True])
+def test_the_ten_percent_rule_on_both_sides_of_its_boundary(above):
+    from companion.service.inject import ORIGIN_NEAR_FLOOR, origin_rule
+
+    edge = FLOOR_M * (1.0 + ORIGIN_NEAR_FLOOR)
+    sigma = np.nextafter(edge, math.inf) if above else edge
+    fix = make_fix(ellipse_major_m=sigma, ellipse_minor_m=1.0, sigma_floor_m=FLOOR_M, t_start_s=10.0,
+                   t_end_s=30.0)  # fmt: skip
+    inj = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=120.0))
+    msgs = inj.update(fix, True, 31.0, TARGET).messages
+    assert bool(msgs) is not above
+    assert origin_rule(fix, 120.0) == (None if above else (
+        "sigma_floor", f"1-sigma {edge:.1f} m is within 10 % of the 40.0 m an endless rest would reach"))
+    assert inj.status()["origin_rule"] == (None if above else "sigma_floor")
+    # a fix that does not know its floor (older records, a hand-made fix) can only wait
+    assert origin_rule(make_fix(ellipse_major_m=1.0, t_start_s=10.0, t_end_s=30.0), 120.0) is None
+
+
+def test_home_follows_the_origin_then_the_newest_fix_and_motion_starts_the_wait_again():
+    """Home waits for the origin (Copter) and then carries the fix of that moment; a drive-off
+    before the origin's answer cancels it, and the next rest is judged from its own start."""
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "home"}), origin_wait_s=120.0))
+    noise = 1e8  # m^2 s: 3.2 km at 10 s, 0.9 km at 120 s, near the 40 m floor only after days
+    run = rest_run(inj, noise, [10.0, 50.0, 120.0])
+    assert [m.get_type() for _, _, ms in run for m in ms] == ["COMMAND_INT"]  # no home before it
+    inj.update(run[-1][1], False, 140.0, TARGET)  # drove off with the origin unanswered
+    assert inj.status()["origin_rule"] is None and inj.origin_state == "idle"
+    late = make_fix(lat_deg=50.46, ellipse_major_m=900.0, sigma_floor_m=FLOOR_M, t_start_s=150.0,
+                    t_end_s=260.0)  # fmt: skip
+    assert not inj.update(late, True, 261.0, TARGET).messages  # 110 s of the new rest: wait
+    ready = make_fix(lat_deg=50.47, ellipse_major_m=800.0, sigma_floor_m=FLOOR_M, t_start_s=150.0,
+                     t_end_s=270.0)  # fmt: skip
+    (o,) = inj.update(ready, True, 271.0, TARGET).messages
+    assert o.command == MAV_CMD_DO_SET_GLOBAL_ORIGIN and o.x == round(50.47e7)
+    inj.on_message(ack(611, mavlink2.MAV_RESULT_ACCEPTED), 271.01)
+    inj.on_message(mavlink2.MAVLink_gps_global_origin_message(o.x, o.y, 181500), 271.02)
+    newest = make_fix(lat_deg=50.4705, ellipse_major_m=700.0, sigma_floor_m=FLOOR_M, t_start_s=150.0,
+                      t_end_s=275.0)  # fmt: skip
+    (h,) = inj.update(newest, True, 276.0, TARGET).messages
+    assert h.command == mavlink2.MAV_CMD_DO_SET_HOME and h.param5 == pytest.approx(50.4705, abs=1e-5)
+    assert inj.status()["origin"] == "confirmed" and inj.status()["origin_rule"] == "origin_wait_s"
+
+
+def test_origin_wait_s_default_and_range_are_the_configs():
+    from companion.config import ConfigError, parse_config
+
+    assert InjectSettings.from_config(parse_config({}).inject).origin_wait_s == 120.0
+    with pytest.raises(ConfigError, match=r"inject\.origin_wait_s: -1.0 is outside"):
+        parse_config({"inject": {"origin_wait_s": -1.0}})
 
 
 def test_origin_failed_is_already_set_and_home_checks_the_existing_origin():
@@ -501,7 +606,7 @@ def test_reboot_starts_over():
     inj.update(make_fix(), True, 50.0, TARGET)
     inj.on_message(ack(611, mavlink2.MAV_RESULT_FAILED), 50.1)
     assert inj.origin_state == "exists"
-    out = inj.update(make_fix(t_end_s=2.0), True, 3.0, TARGET)  # time since boot went back
+    out = inj.update(make_fix(t_start_s=0.5, t_end_s=2.0), True, 3.0, TARGET)  # time since boot went back
     assert any(e.outcome == "reset" for e in out.events)
     assert [m.command for m in out.messages] == [611]
 

@@ -53,6 +53,11 @@ COMMAND_NAMES = {
     MAV_CMD_DO_SET_HOME: "MAV_CMD_DO_SET_HOME",
     MAV_CMD_EXTERNAL_POSITION_ESTIMATE: "MAV_CMD_EXTERNAL_POSITION_ESTIMATE",
 }
+# The origin (set once per boot) goes out early when the fix's horizontal 1-sigma is within this
+# fraction above its floor (Fix.sigma_floor_m, what an endless rest reaches): waiting longer could
+# sharpen it by at most 10 %, while the rest may end any moment.
+ORIGIN_NEAR_FLOOR = 0.10
+ORIGIN_RULES = ("sigma_floor", "origin_wait_s")  # the status' origin_rule: which one let it go
 # Agreement of a reported origin/home with what we sent: float32 COMMAND_LONG degrees carry
 # about 1e-5 deg at 180 deg (24-bit mantissa), i.e. 100 degE7.
 MATCH_TOLERANCE_E7 = 200
@@ -92,8 +97,10 @@ class InjectSettings:
     max_sigma_heading_deg: float = 5.0  # send yaw only when known this well, else 0 = unknown
     retry_delays_s: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0)  # waits after try 1..; 5 tries
     external_min_interval_s: float = 5.0  # a new fix resets the EKF position at most this often
-    # ArduPilot takes the origin once per boot: after the first fix good enough, keep collecting
-    # this long at rest (IMU time) so that a better fix becomes the origin. 0: the first one.
+    # ArduPilot keeps the first origin for the whole boot: a valid fix becomes it only once its
+    # rest has lasted this long (IMU seconds the fix averages, from the rest's start) or its
+    # 1-sigma is within ORIGIN_NEAR_FLOOR of its floor. 0 here: the first valid fix (a bare
+    # Injector); the service takes [inject] origin_wait_s, whose default and range are the config's.
     origin_wait_s: float = 0.0
     gps_id: int = 0
 
@@ -115,8 +122,6 @@ class InjectSettings:
             raise ValueError("inject.sigma_alt_m and speed_accuracy_m_s must be > 0")
         if not 0 <= self.satellites_visible <= 255:
             raise ValueError("inject.satellites_visible must be 0..255")
-        if not (self.origin_wait_s >= 0 and math.isfinite(self.origin_wait_s)):
-            raise ValueError(f"inject.origin_wait_s must be a finite number >= 0, got {self.origin_wait_s}")
 
     @property
     def max_tries(self) -> int:
@@ -305,7 +310,8 @@ class Injector:
         self._gps_next_s: float | None = None
         self._gps_warned = False
         self._last_motion_s = -math.inf
-        self._origin_ready_since_s: float | None = None  # first usable fix of this rest (origin_wait_s)
+        self.origin_rule: str | None = None  # which of ORIGIN_RULES sent the origin (status)
+        self.origin_rule_reason = ""  # the same in words, with the numbers
         self._skip_reason: dict[str, str] = {}
         self.autopilot_origin: tuple[int, int, int] | None = None  # as reported (degE7, mm)
         self.autopilot_home: tuple[int, int, int] | None = None
@@ -462,7 +468,6 @@ class Injector:
 
     def _on_motion(self, out: InjectOutput, t: float) -> None:
         self._last_motion_s = t
-        self._origin_ready_since_s = None
         self._gps_next_s = None
         if self._gps_streaming:
             self._gps_streaming = False
@@ -471,6 +476,7 @@ class Injector:
         if self.origin_state in ("command", "message"):
             self.origin_state = "idle"
             self._origin_retry = _Retry(self.s.retry_delays_s)
+            self.origin_rule, self.origin_rule_reason = None, ""  # the next rest decides again
         if self.home_state == "command":
             self.home_state = "idle"
             self._home_retry = _Retry(self.s.retry_delays_s)
@@ -501,13 +507,15 @@ class Injector:
         if why is not None:
             self._skip(out, t, "origin", why)
             return
-        if st == "idle" and self.s.origin_wait_s > 0:
-            if self._origin_ready_since_s is None:
-                self._origin_ready_since_s = t
-            if t < self._origin_ready_since_s + self.s.origin_wait_s:
-                self._skip(out, t, "origin", f"waiting origin_wait_s = {self.s.origin_wait_s:g} s at rest "
-                           "for a better fix (the origin is set once per boot)")
+        if st == "idle":
+            rule = origin_rule(fix, self.s.origin_wait_s)
+            if rule is None:
+                self._skip(out, t, "origin", (
+                    f"waiting for a sharper fix (the origin is set once per boot): until the rest lasts "
+                    f"origin_wait_s = {self.s.origin_wait_s:g} s or the 1-sigma is within "
+                    f"{ORIGIN_NEAR_FLOOR * 100:g} % of what this rest can reach"))
                 return
+            self.origin_rule, self.origin_rule_reason = rule
         retry = self._origin_retry
         if not retry.due(t):
             return
@@ -544,7 +552,7 @@ class Injector:
                 target[0], lat, lon, round(alt_m * 1000), round(t * 1e6)
             )
             what = f"SET_GPS_GLOBAL_ORIGIN {fix.lat_deg:.6f} {fix.lon_deg:.6f} {alt_m:.1f} m"
-        self._send_cmd(out, t, "origin", msg, retry, what)
+        self._send_cmd(out, t, "origin", msg, retry, f"{what}: {self.origin_rule_reason}")
 
     def _fallback_to_message(self, out: InjectOutput, t: float, why: str) -> None:
         self.origin_state = "message"
@@ -924,12 +932,31 @@ class Injector:
         return {
             "modes": sorted(self.s.modes),
             "origin": self.origin_state,
+            "origin_rule": self.origin_rule,  # None until sent: "sigma_floor" or "origin_wait_s"
+            "origin_rule_reason": self.origin_rule_reason,
             "home": self.home_state,
             "gps_input": "streaming" if self._gps_streaming else "idle",
             "external_position": self.ext_state,
             "counters": dict(self.counters),
             "outcomes": {k: v.to_dict() for k, v in self.outcomes.items()},
         }
+
+
+def origin_rule(fix: Fix, origin_wait_s: float) -> tuple[str, str] | None:
+    """Whether a usable fix is worth keeping as the origin for the whole boot: (rule, words), or
+    None to wait. "sigma_floor": its horizontal 1-sigma is within ORIGIN_NEAR_FLOOR of its floor
+    (sigma_floor_m), so no longer rest can sharpen it by more; "origin_wait_s": its rest has lasted
+    that long. The rest is counted from its start, not from its first valid fix: a short average
+    (few batch means) is what makes early sigmas too small, and a rest that becomes valid late is
+    long already."""
+    sigma, floor = fix.sigma_horizontal_m, fix.sigma_floor_m
+    if floor is not None and math.isfinite(floor) and sigma <= floor * (1.0 + ORIGIN_NEAR_FLOOR):
+        return "sigma_floor", (f"1-sigma {sigma:.1f} m is within {ORIGIN_NEAR_FLOOR * 100:g} % of the "
+                               f"{floor:.1f} m an endless rest would reach")
+    rest_s = fix.t_end_s - fix.t_start_s
+    if rest_s >= origin_wait_s:
+        return "origin_wait_s", f"rest of {rest_s:.1f} s >= origin_wait_s {origin_wait_s:g} s"
+    return None
 
 
 def _flat_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:

@@ -550,6 +550,9 @@ class LiveService:
                 "sigma_horizontal_m": fix.sigma_horizontal_m,
                 # IMU seconds still needed at rest until the 1-sigma meets max_sigma_m (None: never)
                 "time_to_valid_s": fix.time_to_valid_s,
+                # the 1-sigma an endless rest reaches: the origin goes out within 10 % of it
+                # (inject.origin_rule says whether that or origin_wait_s sent it)
+                "sigma_floor_m": fix.sigma_floor_m,
                 "landmarks_used": fix.landmarks_used,
             },
             "inject": self.injector.status(),
