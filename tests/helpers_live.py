@@ -80,6 +80,8 @@ def live_config(base: dict, udp_port: int, **sections: dict) -> Config:
     data["mavlink"] = {"url": f"udpin:127.0.0.1:{udp_port}", "imu_rate_hz": RATE_HZ}
     data["estimate"] = {"min_rest_s": 10.0}
     data["zenoh"] = {"enabled": False}
+    # 30 s rests test the messages: the origin at the first valid fix (the wait: test_service_run)
+    data["inject"] = {**data.get("inject", {}), "origin_wait_s": 0.0}
     for name, table in sections.items():
         merged = {**data.get(name, {}), **table}
         data[name] = {k: v for k, v in merged.items() if v is not None}

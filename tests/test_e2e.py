@@ -131,6 +131,7 @@ imu_rate_hz = {RATE_HZ}
 
 [inject]
 mode = "origin+home+gps_input"
+origin_wait_s = 0.0  # a 30 s rest: the first valid fix (the wait is tested in test_service_run)
 
 [zenoh]
 key_prefix = "{PREFIX}"

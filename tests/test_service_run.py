@@ -49,6 +49,9 @@ PREFIX = "test/run"
 SPEED = 20.0  # log seconds per wall second
 RATE_HZ = 50.0
 STOP_BUDGET_S = 2.0
+# The live fixture's rest (IMU 9..39 s) gives valid fixes from 15 s of rest on, every 5 s: with
+# 18 s the origin is not the first valid fix but the next, and goes out 10 s before the drive-off.
+LIVE_ORIGIN_WAIT_S = 18.0
 
 
 # --- helpers ---------------------------------------------------------------------------------
@@ -82,6 +85,9 @@ def service_config(sim: Sim, udp_port: int, **sections: dict) -> Config:
     data["mavlink"] = {"url": f"udpin:127.0.0.1:{udp_port}", "imu_rate_hz": RATE_HZ}
     data["estimate"] = {"min_rest_s": 10.0}
     data["zenoh"] = {"enabled": False}
+    # 30 s rests test the messages: the origin at the first valid fix unless a test asks for the
+    # wait (the live fixture: LIVE_ORIGIN_WAIT_S)
+    data["inject"] = {**data.get("inject", {}), "origin_wait_s": 0.0}
     for name, table in sections.items():
         data[name] = {**data.get(name, {}), **table}
     return parse_config(data)
@@ -212,7 +218,7 @@ def live(sim, tmp_path_factory) -> LiveRun:
     port, zport = free_udp_port(), free_tcp_port()
     cfg = service_config(
         sim, port,
-        inject={"mode": "origin+home+gps_input"},
+        inject={"mode": "origin+home+gps_input", "origin_wait_s": LIVE_ORIGIN_WAIT_S},
         zenoh=zenoh_section(zport),
         service={"state_file": str(work / "state.json"), "status_interval_s": 0.2},
     )  # fmt: skip
@@ -256,7 +262,11 @@ def test_live_fix_equals_replay_of_the_same_tlog(live, sim):
 def test_origin_then_home_reach_the_vehicle_and_are_confirmed(live):
     valid = [e.fix for e in live.service.of(FixUpdate) if e.fix.valid]
     assert valid
-    first = valid[0]  # the first valid fix is what the injector used
+    # The origin is kept for the whole boot: not the first valid fix, but the first whose rest
+    # lasted origin_wait_s (its km-level 1-sigma is nowhere near its floor)
+    assert valid[0].t_end_s - valid[0].t_start_s < LIVE_ORIGIN_WAIT_S
+    assert all(f.sigma_horizontal_m > 1.1 * f.sigma_floor_m for f in valid)
+    first = next(f for f in valid if f.t_end_s - f.t_start_s >= LIVE_ORIGIN_WAIT_S)
     origin = records_of(live.record, "COMMAND_INT", 611)
     home = records_of(live.record, "COMMAND_LONG", 179)
     assert origin and home
@@ -274,6 +284,9 @@ def test_origin_then_home_reach_the_vehicle_and_are_confirmed(live):
     # The status on Zenoh says so too.
     last = statuses_of(live.zenoh)[-1]
     assert last["inject"]["origin"] == "confirmed" and last["inject"]["home"] == "confirmed"
+    assert last["inject"]["origin_rule"] == "origin_wait_s"
+    rest_s = first.t_end_s - first.t_start_s
+    assert last["inject"]["origin_rule_reason"] == f"rest of {rest_s:.1f} s >= origin_wait_s 18 s"
     assert last["link"]["state"] == "connected"
     assert last["sensor_verdict"] == first.sensor_verdict != ""
     # What the operator beside the vehicle waits for: IMU seconds to a valid fix, 0 once met.
@@ -282,6 +295,7 @@ def test_origin_then_home_reach_the_vehicle_and_are_confirmed(live):
     assert with_fix and all(st["fix"]["time_to_valid_s"] == 0.0 for st in with_fix)
     assert published[-1]["time_to_valid_s"] == with_fix[-1]["fix"]["time_to_valid_s"]
     assert with_fix[-1]["fix"]["landmarks_used"] == published[-1]["landmarks_used"] != []
+    assert with_fix[-1]["fix"]["sigma_floor_m"] == published[-1]["sigma_floor_m"] > 0
 
 
 def test_gps_input_while_at_rest_and_never_after_the_drive_off(live, sim):
