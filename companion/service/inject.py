@@ -270,6 +270,8 @@ class Injector:
     one whose horizontal 1-sigma exceeds max_sigma_m, or with no autopilot locked. While the
     pipeline checks whether the vehicle moved during an outage (hold()), nothing is sent either,
     but nothing is forgotten: a command lost just before resumes its retries if the rest goes on.
+    The origin, kept by the autopilot for the whole boot, waits for a fix worth keeping
+    (origin_rule: the rest has lasted origin_wait_s, or the 1-sigma is within 10 % of its floor).
 
     Per link, not per boot (the firmware does not change at a reboot): the COMMAND_INT frame the
     autopilot takes (FRAMES_TRIED, learned from its answers) and whether it lacks
