@@ -94,7 +94,7 @@ class InjectConfig:
     # two-second batch means behind the covariance (sigma scatter ~9 %, ~16 % at 40 s), past the
     # 40-100 s where lossy links gave valid fixes far outside their sigmas; home waits for it.
     origin_wait_s: float = spec(120.0, lo=0.0, hi=86400.0,
-                                doc="IMU s of rest before a fix may become the origin (or 10 % of its floor)")
+                                doc="IMU s of rest before the origin (sooner: within 10 % of its floor)")
 
     @property
     def modes(self) -> frozenset[str]:

@@ -53,11 +53,11 @@ COMMAND_NAMES = {
     MAV_CMD_DO_SET_HOME: "MAV_CMD_DO_SET_HOME",
     MAV_CMD_EXTERNAL_POSITION_ESTIMATE: "MAV_CMD_EXTERNAL_POSITION_ESTIMATE",
 }
-# The origin (set once per boot) goes out early when the fix's horizontal 1-sigma is within this
-# fraction above its floor (Fix.sigma_floor_m, what an endless rest reaches): waiting longer could
-# sharpen it by at most 10 %, while the rest may end any moment.
+# The origin (set once per boot) goes out before origin_wait_s when the fix's horizontal 1-sigma
+# is within this fraction above its floor (Fix.sigma_floor_m: the T -> inf limit of the 1/T model
+# of companion.nav.fusion.rest_time_to_sigma_s): no longer rest could sharpen it by 10 %, while
+# the rest may end any moment.
 ORIGIN_NEAR_FLOOR = 0.10
-ORIGIN_RULES = ("sigma_floor", "origin_wait_s")  # the status' origin_rule: which one let it go
 # Agreement of a reported origin/home with what we sent: float32 COMMAND_LONG degrees carry
 # about 1e-5 deg at 180 deg (24-bit mantissa), i.e. 100 degE7.
 MATCH_TOLERANCE_E7 = 200
@@ -312,7 +312,7 @@ class Injector:
         self._gps_next_s: float | None = None
         self._gps_warned = False
         self._last_motion_s = -math.inf
-        self.origin_rule: str | None = None  # which of ORIGIN_RULES sent the origin (status)
+        self.origin_rule: str | None = None  # "sigma_floor" or "origin_wait_s": what sent it (status)
         self.origin_rule_reason = ""  # the same in words, with the numbers
         self._skip_reason: dict[str, str] = {}
         self.autopilot_origin: tuple[int, int, int] | None = None  # as reported (degE7, mm)
