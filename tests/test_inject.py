@@ -18,7 +18,7 @@ from helpers_net import (
     read_record,
     wait_until,
 )
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from pymavlink.dialects.v20 import development
@@ -399,21 +399,21 @@ FLOOR_M = 40.0  # what an endless rest reaches
 REST_START_S = 10.0
 
 
-def shrinking_fix(rest_s: float, noise_m2_s: float, **kw):
+def shrinking_fix(rest_s: float, noise_m2_s: float, floor_m: float = FLOOR_M, **kw):
     """The fix after rest_s of rest when the batch-means part of its variance falls as 1/T above the
     bias floor (companion.nav.fusion.rest_time_to_sigma_s): sigma^2 = floor^2 + noise_m2_s / T."""
-    sigma = math.sqrt(FLOOR_M**2 + noise_m2_s / rest_s)
+    sigma = math.sqrt(floor_m**2 + noise_m2_s / rest_s)
     return make_fix(ellipse_major_m=sigma, ellipse_minor_m=sigma / 3, sigma_north_m=sigma,
-                    sigma_east_m=sigma, sigma_floor_m=FLOOR_M, t_start_s=REST_START_S,
+                    sigma_east_m=sigma, sigma_floor_m=floor_m, t_start_s=REST_START_S,
                     t_end_s=REST_START_S + rest_s, **kw)  # fmt: skip
 
 
-def rest_run(inj: Injector, noise_m2_s: float, rests_s, answer=lambda m: []):
+def rest_run(inj: Injector, noise_m2_s: float, rests_s, answer=lambda m: [], floor_m: float = FLOOR_M):
     """Each rest_s a new fix at IMU time t_end + 1 s; the autopilot answers via answer(msg).
     Returns [(rest_s, fix, [messages])]."""
     out = []
     for rest_s in rests_s:
-        fix = shrinking_fix(rest_s, noise_m2_s)
+        fix = shrinking_fix(rest_s, noise_m2_s, floor_m)
         t = fix.t_end_s + 1.0
         msgs = [roundtrip(m) for m in inj.update(fix, True, t, TARGET).messages]
         for m in msgs:
@@ -461,6 +461,25 @@ def test_origin_goes_out_when_the_rest_lasts_origin_wait_s():
     # origin_wait_s = 0: the first valid fix, as before the rule
     first = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=0.0))
     assert [r for r, _, ms in rest_run(first, noise, [10.0, 11.0]) if ms] == [10.0, 11.0]  # sent, retried
+
+
+@settings(max_examples=40, deadline=None)
+@given(floor_m=st.floats(0.5, 2000.0), sigma_at_10_s_m=st.floats(1.0, 4900.0), wait_s=st.floats(0.0, 400.0))
+def test_the_origin_goes_at_the_first_fix_past_either_rule(floor_m, sigma_at_10_s_m, wait_s):
+    """Fixes every second of rest from 10 s (valid: under max_sigma_m), the 1-sigma falling as
+    the 1/T model says: the origin goes with the first fix at or past the earlier of origin_wait_s
+    and the time the model crosses 1.1 x floor (solved in closed form), never before."""
+    sigma0 = max(sigma_at_10_s_m, floor_m * 1.0001)
+    noise = (sigma0**2 - floor_m**2) * 10.0
+    cross_s = noise / ((1.1**2 - 1.0) * floor_m**2)
+    due_s = max(10.0, min(cross_s, wait_s))
+    assume(abs(due_s - round(due_s)) > 1e-6 or due_s == 10.0)  # not a float tie at a grid point
+    inj = Injector(InjectSettings(modes=frozenset({"origin"}), origin_wait_s=wait_s))
+    sent = next((r, f) for k in range(10, 420)
+                for r, f, ms in rest_run(inj, noise, [float(k)], floor_m=floor_m) if ms)  # fmt: skip
+    assert sent[0] == math.ceil(due_s)
+    rule = "sigma_floor" if sent[1].sigma_horizontal_m <= 1.1 * floor_m else "origin_wait_s"
+    assert inj.status()["origin_rule"] == rule
 
 
 @pytest.mark.parametrize("above", [False, True])
