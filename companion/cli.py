@@ -6,11 +6,13 @@ Each subcommand is a thin wrapper; errors come out as one line on stderr, never 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 from collections.abc import Sequence
 
-from companion import __version__
+from companion import __version__, _early
 
 # Nothing heavy is imported before main() runs (numpy, pymavlink, zenoh come with the subcommand):
 # Ctrl-C during start-up ends in main's handler (exit 130), never in a traceback.
@@ -165,10 +167,30 @@ def _report(args) -> int:
 
 
 def _run(args) -> int:
+    # companion._early took the stop signals before anything was imported: a stop before the
+    # service exists opens nothing
+    if _early.STOP.is_set():
+        return 0
     from companion.config import load_config
     from companion.service.run import run_service
 
-    return run_service(load_config(args.config), log_level=args.log_level)
+    return run_service(load_config(args.config), log_level=args.log_level, stop=_early.STOP)
+
+
+def _exit_now(code: int) -> None:
+    """The end of `companion run`, once everything was closed and flushed: no interpreter
+    finalization. Zenoh's callback threads are Python threads its Rust side started; one that
+    wakes while the interpreter finalizes is killed by CPython (<= 3.13, gh-87135) and that kill
+    unwinds through PyO3's panic guard: "FATAL: exception not rethrown", SIGABRT (5 of 24 stops
+    in the first 2 s, 5 of 103 against a real SITL). Nothing is left to finalize: the service
+    closed the bus, the link, the recording and the state file; logging is flushed here."""
+    import logging
+
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code)
 
 
 def _sight(args) -> int:
@@ -198,6 +220,10 @@ def _listen(args) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    words = [w for w in (sys.argv[1:] if argv is None else argv) if w != "--debug"]
+    live = words[:1] == ["run"]
+    if live and argv is None:
+        _early.install()  # (already, unless main() was imported and called by another program)
     try:
         parser = _parser()
         args = parser.parse_args(argv)
@@ -207,7 +233,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler = {"replay": _replay, "report": _report, "run": _run, "sight": _sight,
                "listen": _listen}[args.command]
     try:
-        return handler(args)
+        code = handler(args)
+        if live and argv is None:  # the process itself, not a caller's main([...])
+            _exit_now(code)
+        return code
     except ConfigError as exc:
         print(f"companion: config: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import logging
 import math
@@ -153,6 +154,7 @@ class FixBus:
         self.last_error: str | None = None
         self.conflict: str | None = None  # another service held the prefix when the session opened
         self._settled = threading.Event()  # opened, or refused because of a conflict
+        self._threads_before: set[int | None] = set()  # threads alive before start(): not ours to join
         self._start_checked = threading.Event()  # prefix_conflict() returned: the service runs
 
     # --- lifecycle -------------------------------------------------------------------------------
@@ -160,16 +162,21 @@ class FixBus:
     def start(self) -> FixBus:
         """Open the session in the background (retrying with back-off until close())."""
         if self._thread is None:
+            self._threads_before = {t.ident for t in threading.enumerate()}
             # A daemon thread only because zenoh.open may sit in a TCP connect to an absent
             # router: close() must never wait on it, and the process must still be able to exit.
             self._thread = threading.Thread(target=self._open_loop, name="zenoh-open", daemon=True)
             self._thread.start()
         return self
 
-    def prefix_conflict(self, timeout_s: float) -> str | None:
-        """Wait up to timeout_s for the session; why the prefix cannot be used, or None (also
-        when the session is not open yet: it keeps trying, and checks when it opens)."""
-        self._settled.wait(timeout_s)
+    def prefix_conflict(self, timeout_s: float, stop: threading.Event | None = None) -> str | None:
+        """Wait up to timeout_s for the session (less once ``stop`` is set); why the prefix cannot
+        be used, or None (also when the session is not open yet: it keeps trying, and checks when
+        it opens)."""
+        end = time.monotonic() + timeout_s
+        while not self._settled.wait(min(0.05, max(0.0, end - time.monotonic()))):
+            if time.monotonic() >= end or (stop is not None and stop.is_set()):
+                break
         if self.conflict is None:
             self._start_checked.set()
         return self.conflict
@@ -302,11 +309,21 @@ class FixBus:
                 log.warning("zenoh: closing the session: %s", exc)
 
     def close(self, timeout_s: float = 2.0) -> None:
+        """Undeclare and close, then wait (within timeout_s in all) for Zenoh's callback threads
+        to end: they are Python threads its Rust side started, daemon ones when declared from
+        the zenoh-open thread, and one still alive when the interpreter finalizes is killed by it
+        (CPython <= 3.13), an abort through PyO3's panic guard."""
+        end = time.monotonic() + timeout_s
         self._closing.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
         self._close_session()
         self._opened.clear()
+        gc.collect()  # the undeclared entities' Python closures: their threads end with them
+        me = threading.current_thread()
+        for t in threading.enumerate():
+            if t.ident not in self._threads_before and "pyo3" in t.name and t is not me:
+                t.join(max(0.0, end - time.monotonic()))
 
     def __enter__(self) -> FixBus:
         return self.start()

@@ -126,6 +126,7 @@ class LiveService:
         self.cfg = cfg
         self._clock = clock
         self._observer = observer
+        self._stopping: threading.Event | None = None
         self._sighting_inbox: queue.Queue[bytes] = queue.Queue(maxsize=SIGHTING_INBOX)
         self.recorder = (
             TlogRecorder(cfg.service.record_tlog, clock=clock)
@@ -192,9 +193,11 @@ class LiveService:
 
     # --- lifecycle -------------------------------------------------------------------------------
 
-    def start(self) -> None:
+    def start(self, stopping: threading.Event | None = None) -> None:
         """Bind the link (so nothing sent before the first poll is lost), open Zenoh in the
-        background, and republish the saved fix marked restored (never injected)."""
+        background, and republish the saved fix marked restored (never injected). ``stopping``:
+        set by a stop signal meanwhile, it cuts the wait for Zenoh short."""
+        self._stopping = stopping
         if self.recorder is not None:
             self.recorder.open()
         opener = getattr(self.link, "open", None)
@@ -202,7 +205,7 @@ class LiveService:
             opener()
         if self.bus is not None:
             self.bus.start()
-            conflict = self.bus.prefix_conflict(PREFIX_CHECK_S)
+            conflict = self.bus.prefix_conflict(PREFIX_CHECK_S, self._stopping)
             if conflict is not None:
                 raise ServiceError(conflict)
         if self.state_file is not None:
@@ -605,7 +608,8 @@ def run_service(
         previous[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda *_: report.set())
     try:
         try:
-            service.start()
+            if not stop.is_set():  # a stop signal during start-up: close at once
+                service.start(stop)
         except ServiceError as exc:
             print(f"companion run: error: {exc}", file=sys.stderr)
             return 2
