@@ -18,7 +18,15 @@ from companion.files import read_small_file
 from companion.locators import key_prefix_error, locator_error
 from companion.nav import Landmark
 from companion.nav.longitude import DEFAULT_MAX_RANGE_M
-from companion.settings import DetectorSettings, EstimateSettings, PipelineSettings, check_field, spec
+from companion.settings import (
+    DetectorSettings,
+    EstimateSettings,
+    PipelineSettings,
+    check_field,
+    checked_float,
+    shown,
+    spec,
+)
 from companion.wire.frames import SIGNING_KEY_ERROR, signing_key_from_hex
 
 IMU_MESSAGES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
@@ -152,32 +160,31 @@ def _coerce(value: Any, hint, key: str) -> Any:
     if origin is tuple:
         item = typing.get_args(hint)[0]
         if not isinstance(value, list):
-            raise ConfigError(f"{key}: expected a list of {_type_name(item)} values, got {value!r}")
+            raise ConfigError(f"{key}: expected a list of {_type_name(item)} values, got {shown(value)}")
         return tuple(_coerce(v, item, f"{key}[{i}]") for i, v in enumerate(value))
     if hint is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            raise ConfigError(f"{key}: expected true or false, got {shown(value)}")
         return value
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+            raise ConfigError(f"{key}: expected an integer, got {shown(value)}")
         return value
     if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
-        return float(value)
+        try:
+            return checked_float(value, key)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     if hint is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
+            raise ConfigError(f"{key}: expected a string, got {shown(value)}")
         return value
     raise ConfigError(f"{key}: unsupported type {hint}")  # pragma: no cover - schema bug
 
 
 def _build(cls, table: Any, path: str):
     if not isinstance(table, dict):
-        raise ConfigError(f"{path}: expected a table, got {table!r}")
+        raise ConfigError(f"{path}: expected a table, got {shown(table)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in table:

@@ -25,6 +25,30 @@ def spec(default: Any = dataclasses.MISSING, *, lo=None, hi=None, choices=None, 
     return dataclasses.field(default=default, metadata=meta)
 
 
+def shown(value: Any, limit: int = 40) -> str:
+    """A value from outside as an error message may quote it: short, and never repr() of a huge
+    integer (Python refuses to print one of more than 4300 digits)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def checked_float(value: Any, key: str) -> float:
+    """The one door for a number from outside (a TOML or JSON value, a state file, a sighting):
+    a finite float, else ValueError naming ``key`` in one line. bool is not a number, and an
+    integer too large for a float (a 400-digit JSON integer) is refused, not an OverflowError."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{key}: expected a number, got {shown(value)}")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ValueError(f"{key}: expected a number, got {shown(value)}: too large") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{key}: expected a finite number, got {shown(value)}")
+    return x
+
+
 def check_field(value: Any, f: dataclasses.Field, key: str) -> None:
     """ValueError naming key when value is outside the field's range or choices."""
     lo, hi, choices = f.metadata.get("lo"), f.metadata.get("hi"), f.metadata.get("choices")
@@ -33,9 +57,9 @@ def check_field(value: Any, f: dataclasses.Field, key: str) -> None:
     if f.metadata.get("inf_ok") and value == math.inf:
         return
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ValueError(f"{key}: {value!r} is outside [{lo}, {hi}]")
+        raise ValueError(f"{key}: {shown(value)} is outside [{lo}, {hi}]")
     if choices is not None and value not in choices:
-        raise ValueError(f"{key}: {value!r} is not one of {', '.join(choices)}")
+        raise ValueError(f"{key}: {shown(value)} is not one of {', '.join(choices)}")
 
 
 def check_ranges(section: Any, path: str) -> None:
@@ -44,8 +68,9 @@ def check_ranges(section: Any, path: str) -> None:
         value = getattr(section, f.name)
         key = f"{path}.{f.name}"
         ranged = f.metadata.get("lo") is not None and value is not None
-        if ranged and (isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value)):
-            raise ValueError(f"{key}: expected a number, got {value!r}")
+        if ranged and not (f.metadata.get("inf_ok") and value == math.inf) and (
+                isinstance(value, bool) or not isinstance(value, int)):
+            checked_float(value, key)
         check_field(value, f, key)
 
 

@@ -12,15 +12,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from collections.abc import Sequence
 from typing import Any
 
 from companion.config import ConfigError, LandmarkConfig, landmark_config
+from companion.settings import checked_float
 
 MAX_SIGHTING_BYTES = 4096  # a sighting is a few hundred bytes
 SIGHTING_KEYS = ("id", "landmark", "bearing_deg", "sigma_bearing_deg", "range_m", "sigma_range_m",
-                 "lat_deg", "lon_deg", "alt_m", "max_range_m", "imu_time_s")
+                 "lat_deg", "lon_deg", "alt_m", "max_range_m", "imu_time_s", "sender")
+# "sender" is what the service's answer says of who sent it: an answer replays as the sighting it
+# answers (companion replay --sightings), so the key is taken and ignored
 _POSITION = ("lat_deg", "lon_deg", "alt_m", "max_range_m")
 
 
@@ -62,7 +64,7 @@ def _decode(payload: bytes | str | dict) -> dict[str, Any]:
             raise SightingError("sighting is not UTF-8 text") from None
     try:
         doc = json.loads(payload)
-    except (json.JSONDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, an integer of > 4300 digits
         raise SightingError(f"sighting is not JSON ({exc.__class__.__name__})") from None
     if not isinstance(doc, dict):
         raise SightingError("sighting must be a JSON object")
@@ -82,11 +84,15 @@ def parse_sighting(payload: bytes | str | dict, configured: Sequence[LandmarkCon
     if sid is not None and not (isinstance(sid, str) and len(sid) <= 64):
         raise SightingError("sighting.id: a string of at most 64 characters")
     t = doc.get("imu_time_s")
-    if t is not None and not (isinstance(t, int | float) and not isinstance(t, bool) and math.isfinite(t)
-                              and t >= 0):
-        raise SightingError("sighting.imu_time_s: a number of seconds >= 0")
+    if t is not None:
+        try:
+            t = checked_float(t, "sighting.imu_time_s")
+        except ValueError as exc:
+            raise SightingError(str(exc)) from None
+        if not t >= 0:
+            raise SightingError("sighting.imu_time_s: a number of seconds >= 0")
     known = {lm.name: lm for lm in configured}
-    table = {k: v for k, v in doc.items() if k not in ("id", "imu_time_s")}
+    table = {k: v for k, v in doc.items() if k not in ("id", "imu_time_s", "sender")}
     if name in known:
         given = [k for k in _POSITION if k in doc]
         if given:

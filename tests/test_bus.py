@@ -227,13 +227,16 @@ def _saved(**changes) -> bytes:
 @pytest.mark.parametrize(
     "content, why",
     [
-        (_saved(lon_deg="abc"), "lon_deg 'abc' is not a float"),
-        (_saved(t_start_s="a"), "t_start_s 'a' is not a float"),
+        (_saved(lon_deg="abc"), "lon_deg: expected a number, got 'abc'"),
+        (_saved(t_start_s="a"), "t_start_s: expected a number, got 'a'"),
         (_saved(valid="false"), "valid 'false' is not a bool"),
         (_saved(lon_deg=1e300), "lon_deg 1e+300 is outside"),
-        (_saved(samples=[1, 2]), "samples '[1, 2]' is not a int"),
+        (_saved(samples=[1, 2]), "samples [1, 2] is not a int"),
         (_saved(sigma_north_m=-5.0), "sigma_north_m -5.0 is outside"),
-        (_saved(lat_deg=True), "lat_deg 'True' is not a float"),
+        (_saved(lat_deg=True), "lat_deg: expected a number, got True"),
+        # a 400-digit integer stopped the start-up (OverflowError) where one warning was promised
+        (_saved(lat_deg=10**400), "lat_deg: expected a number, got an integer of about 401 digits"),
+        (_saved(samples=10**400), "samples an integer of about 401 digits is outside"),
         (_saved(lat_deg=None), "lat_deg is null"),  # found by tests/test_fuzz.py: NaN restored as valid
         (b"[" * 60_000, "nested too deep"),
     ],
@@ -355,3 +358,19 @@ def test_companion_run_refuses_a_taken_prefix_with_exit_2_and_one_line(bus, tmp_
     errors = [x for x in lines if "error" in x.lower()]
     assert len(errors) == 1 and PREFIX in errors[0] and "Traceback" not in proc.stderr, proc.stderr
     assert time.monotonic() - t0 < 10.0
+
+
+def test_a_state_file_that_cannot_be_written_is_said_once_then_counted(tmp_path, caplog):
+    """In a directory that does not exist: every valid fix said "cannot write" again (43 lines in
+    one run); now once, then counted, and said again when it works."""
+    sf = StateFile(tmp_path / "no" / "such" / "dir" / "last_fix.json")
+    with caplog.at_level(logging.INFO, logger="companion"):
+        for _ in range(40):
+            assert not sf.save(make_fix())
+    assert [r.levelname for r in caplog.records].count("WARNING") == 1
+    assert sf.status()["write_failures"] == 40 and "No such file" in sf.status()["last_error"]
+    (tmp_path / "no" / "such" / "dir").mkdir(parents=True)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="companion"):
+        assert sf.save(make_fix())
+    assert "written again after 40 failure(s)" in caplog.text and sf.status()["write_failures"] == 0

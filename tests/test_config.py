@@ -154,3 +154,34 @@ def test_a_ranged_landmark_reaches_the_pipeline_with_both_altitudes():
     assert (ranged.alt_m, ranged.range_m, ranged.sigma_range_m) == (180.0, 3520.0, 2.0)
     assert (bare.alt_m, bare.range_m, bare.sigma_range_m) == (None, None, None)
     assert pipeline_settings(cfg).alt_m == 150.0
+
+
+def _numeric_keys():
+    """(section, key, is landmark) of every number in the schema."""
+    import typing
+
+    from companion.config import Config, LandmarkConfig
+
+    out = []
+    for sec in dataclasses.fields(Config):
+        cls = LandmarkConfig if sec.name == "landmark" else sec.type if isinstance(sec.type, type) else None
+        cls = cls or typing.get_type_hints(Config)[sec.name]
+        for f in dataclasses.fields(cls):
+            hint = typing.get_type_hints(cls)[f.name]
+            if {float, int} & {hint, *typing.get_args(hint)}:
+                out.append((sec.name, f.name))
+    return out
+
+
+@pytest.mark.parametrize(("section", "key"), _numeric_keys())
+def test_a_huge_integer_anywhere_is_one_line_naming_the_key(section, key):
+    """A 400-digit integer (TOML takes it) in any numeric key: ConfigError naming that key, never
+    an internal error (OverflowError: "int too large to convert to float" was exit 1)."""
+    huge = 10**400
+    table = {"name": "m", "lat_deg": 1.0, "lon_deg": 2.0, "bearing_deg": 3.0, "sigma_bearing_deg": 0.1}
+    doc = {"landmark": [{**table, key: huge}]} if section == "landmark" else {section: {key: huge}}
+    with pytest.raises(ConfigError) as exc:
+        parse_config(doc)
+    msg = str(exc.value)
+    where = f"landmark[0].{key}" if section == "landmark" else f"{section}.{key}"
+    assert msg.startswith(where) and "\n" not in msg and "about 401 digits" in msg

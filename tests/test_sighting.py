@@ -12,6 +12,7 @@ import math
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 from helpers_compare import assert_close_nested
@@ -55,6 +56,10 @@ def test_a_configured_landmark_takes_its_position_from_the_config():
     ('{"landmark": "mast", "bearing_deg": 1, "speed": 3}', "unknown key 'speed'"),
     ('{"landmark": 7, "bearing_deg": 1}', "landmark: required"),
     ('{"landmark": "mast", "bearing_deg": 1, "imu_time_s": -1}', "imu_time_s"),
+    # a 400-digit integer ended `companion run` (OverflowError) where any peer could send it
+    (f'{{"landmark": "mast", "bearing_deg": 1{"0" * 400}}}', "bearing_deg: expected a number, got an int"),
+    (f'{{"landmark": "mast", "bearing_deg": 1, "imu_time_s": 9{"9" * 400}}}', "imu_time_s: expected a num"),
+    (f'{{"landmark": "mast", "bearing_deg": 1, "range_m": 1{"0" * 5000}, "sigma_range_m": 1}}', "not JSON"),
 ])  # fmt: skip
 def test_a_bad_sighting_is_one_line_naming_the_key(doc, why):
     with pytest.raises(SightingError, match=why) as exc:
@@ -66,7 +71,10 @@ def test_a_bad_sighting_is_one_line_naming_the_key(doc, why):
 @given(st.dictionaries(st.sampled_from(["landmark", "bearing_deg", "sigma_bearing_deg", "range_m",
                                         "sigma_range_m", "lat_deg", "lon_deg", "imu_time_s", "x"]),
                        st.none() | st.booleans() | st.floats(allow_nan=True) | st.text(max_size=5)
-                       | st.integers(-10**9, 10**9), max_size=8))  # fmt: skip
+                       | st.integers(-10**9, 10**9) | st.integers(-10**600, 10**600)
+                       | st.lists(st.integers(), max_size=3)
+                       | st.dictionaries(st.text(max_size=2), st.integers(), max_size=2),
+                       max_size=8))  # fmt: skip
 def test_any_document_is_a_sighting_or_one_sighting_error(doc):
     try:
         s = parse_sighting(json.dumps(doc), [MAST])
@@ -167,9 +175,50 @@ def test_companion_sight_prints_the_services_answer_and_a_bad_one_is_refused_at_
         bad = subprocess.run([*cmd[:-4], "--bearing", "999"], cwd=REPO, capture_output=True, text=True,
                              timeout=30)
         assert bad.returncode == 2 and "bearing_deg" in bad.stderr and bad.stderr.count("\n") == 1
+        # A stranger on the network: a 400-digit bearing, then a flood of 300 sightings in about a
+        # second, none saying who it is. The service answers, names the sender, and keeps running.
+        hostile = _hostile_peer(zport, "test/sight")
+        assert svc.poll() is None
+        answers = hostile["answers"]
+        huge = [a for a in answers if "integer of about 401 digits" in a.get("reason", "")]
+        assert huge and huge[0]["sender"] == "unknown" and huge[0]["outcome"] == "refused"
+        limited = [a for a in answers if "sightings a second from sender unknown" in a.get("reason", "")]
+        assert limited, answers[-3:]
+        assert hostile["status"]["service"]["sightings_rate_limited"] >= 250
     finally:
         svc.terminate()
         svc.wait(10)
+    assert svc.returncode == 0 and "Traceback" not in svc.stderr.read()
+
+
+def _hostile_peer(zport: int, prefix: str) -> dict:
+    """Put a 400-digit bearing and 300 more sightings on {prefix}/sighting as a plain peer (no
+    source info); collect the service's answers from its status."""
+    import zenoh
+
+    from companion.service.bus import BusSettings
+
+    settings = BusSettings(key_prefix=prefix, connect=(f"tcp/127.0.0.1:{zport}",))
+    seen: dict = {"answers": [], "status": {}}
+
+    def on_status(sample):
+        st = json.loads(sample.payload.to_bytes())
+        seen["status"] = st
+        for a in st.get("sightings", []):
+            if a not in seen["answers"]:
+                seen["answers"].append(a)
+
+    with zenoh.open(settings.zenoh_config()) as session:
+        sub = session.declare_subscriber(settings.status_key, on_status)
+        time.sleep(0.5)
+        session.put(settings.sighting_key, '{"landmark": "mast", "bearing_deg": 1' + "0" * 400 + "}")
+        for k in range(300):
+            session.put(settings.sighting_key, json.dumps({"landmark": "mast", "bearing_deg": k % 90}))
+            time.sleep(0.003)
+        wait_until(lambda: seen["status"].get("service", {}).get("sightings_rate_limited", 0) >= 250, 5.0)
+        time.sleep(1.5)
+        sub.undeclare()
+    return seen
 
 
 @pytest.mark.e2e
@@ -213,6 +262,7 @@ def test_a_live_sighting_moves_the_fix_at_once_and_replays_the_same(sim, tmp_pat
     assert rc == 0 and codes == [0], printed.getvalue()
     answer = json.loads(printed.getvalue())
     assert answer["outcome"] == "applied" and answer["landmark"] == "beacon"
+    assert len(answer["sender"]) == 32  # companion sight's Zenoh id, as its publisher said
     fixes = [e for e in events if isinstance(e, FixUpdate)]
     k = next(i for i, e in enumerate(fixes) if e.fix.lon_deg is not None)
     assert k > 0 and fixes[k - 1].fix.lon_deg is None  # the sighting gave the longitude, at once:

@@ -372,7 +372,7 @@ class FixBus:
 
     def _sighting(self, sample: Any) -> None:
         try:
-            self._on_sighting(sample.payload.to_bytes())
+            self._on_sighting(sample.payload.to_bytes(), sender_of(sample))
         except Exception as exc:  # Zenoh's thread: say it, never raise into it
             log.warning("zenoh: a sighting could not be taken: %s", exc)
 
@@ -395,6 +395,16 @@ class FixBus:
             payload = self._last_fix if which == "fix" else self._last_status
         if payload is not None:
             self._put(which, payload)
+
+
+def sender_of(sample: Any) -> str:
+    """The Zenoh id of a sample's publisher, as it says (source info, which `companion sight` sets;
+    without access control it is what the sender claims), or "unknown"."""
+    with contextlib.suppress(AttributeError, TypeError):
+        info = sample.source_info
+        if info is not None:
+            return str(info.source_id.zid)
+    return "unknown"
 
 
 # --- companion sight --------------------------------------------------------------------------
@@ -425,12 +435,16 @@ def sight(settings: BusSettings, sighting: dict[str, Any], *, timeout_s: float =
     sub = None
     try:
         sub = session.declare_subscriber(settings.status_key, on_status)
+        # a publisher of our own, whose id goes with each put: the service names it in its answer
+        pub = session.declare_publisher(settings.sighting_key, encoding=zenoh.Encoding.APPLICATION_JSON)
         deadline = time.monotonic() + timeout_s
         payload = json.dumps(doc)
         next_put = 0.0
+        sn = 0
         while time.monotonic() < deadline:
             if time.monotonic() >= next_put:  # again until heard: a peer may join late
-                session.put(settings.sighting_key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+                sn += 1
+                pub.put(payload, source_info=zenoh.SourceInfo(pub.id, sn))
                 next_put = time.monotonic() + 1.0
             try:
                 answer = answers.get(timeout=0.05)

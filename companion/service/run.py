@@ -65,6 +65,11 @@ PARAM_RETRY_S = 2.0
 PREFIX_CHECK_S = 1.0
 SIGHTINGS_PER_STEP = 16  # taken per loop turn; the inbox holds SIGHTING_INBOX more
 SIGHTING_INBOX = 64
+# Per sender (its Zenoh id, or "unknown"): a token bucket of SIGHTING_BURST, refilled at
+# SIGHTING_RATE_HZ; beyond it a sighting is refused unread (one answer a second says so).
+SIGHTING_RATE_HZ = 2.0
+SIGHTING_BURST = 5.0
+SIGHTING_SENDERS = 64  # senders remembered (the oldest forgotten first)
 BUS_CLOSE_S = 0.5  # never let Zenoh hold the 2 s stop budget
 HISTORY = 20  # recent injection outcomes, link events and STATUSTEXTs kept for the status
 REST_STATES = frozenset({"collecting", "fixed"})
@@ -127,7 +132,10 @@ class LiveService:
         self._clock = clock
         self._observer = observer
         self._stopping: threading.Event | None = None
-        self._sighting_inbox: queue.Queue[bytes] = queue.Queue(maxsize=SIGHTING_INBOX)
+        # (payload, sender, refused): payload None is the note that `refused` were over the rate
+        self._sighting_inbox: queue.Queue[tuple[bytes | None, str, int]] = queue.Queue(maxsize=SIGHTING_INBOX)
+        self._sighting_buckets: collections.OrderedDict[str, list[float]] = collections.OrderedDict()
+        self._sighting_lock = threading.Lock()  # the buckets: Zenoh's thread, the status
         self.recorder = (
             TlogRecorder(cfg.service.record_tlog, clock=clock)
             if cfg.service.record_tlog is not None and link is None
@@ -189,6 +197,7 @@ class LiveService:
             "sightings_applied": 0,
             "sightings_refused": 0,
             "sightings_dropped": 0,
+            "sightings_rate_limited": 0,
         }
 
     # --- lifecycle -------------------------------------------------------------------------------
@@ -432,10 +441,31 @@ class LiveService:
 
     # --- sightings ({prefix}/sighting, [zenoh] accept_sightings) --------------------------------
 
-    def _inbox_sighting(self, payload: bytes) -> None:
-        """Zenoh's thread: hand the payload over (a full inbox drops it, counted)."""
+    def _inbox_sighting(self, payload: bytes, sender: str = "unknown") -> None:
+        """Zenoh's thread: hand the payload over, if its sender is within its rate (a token
+        bucket per sender; the refusals are counted and answered once a second, never queued);
+        a full inbox drops it, counted. Nothing here waits: a flood never reaches the IMU path."""
+        now = time.monotonic()
+        refused = 0
+        with self._sighting_lock:
+            b = self._sighting_buckets.get(sender)
+            if b is None:
+                if len(self._sighting_buckets) >= SIGHTING_SENDERS:
+                    self._sighting_buckets.popitem(last=False)
+                b = self._sighting_buckets[sender] = [SIGHTING_BURST, now, 0.0, 0]  # tokens, t, said, refused
+            b[0] = min(SIGHTING_BURST, b[0] + (now - b[1]) * SIGHTING_RATE_HZ)
+            b[1] = now
+            if b[0] < 1.0:
+                b[3] += 1
+                self.counters["sightings_rate_limited"] += 1
+                if now - b[2] < 1.0:
+                    return
+                b[2] = now
+                payload, refused = None, b[3]
+            else:
+                b[0] -= 1.0
         try:
-            self._sighting_inbox.put_nowait(payload)
+            self._sighting_inbox.put_nowait((payload, sender, refused))
         except queue.Full:
             self.counters["sightings_dropped"] += 1
 
@@ -444,11 +474,14 @@ class LiveService:
         answered = False
         for _ in range(SIGHTINGS_PER_STEP):
             try:
-                payload = self._sighting_inbox.get_nowait()
+                payload, sender, refused = self._sighting_inbox.get_nowait()
             except queue.Empty:
                 break
-            answer: dict[str, Any] = {"imu_time_s": self.imu_time_s}
+            answer: dict[str, Any] = {"imu_time_s": self.imu_time_s, "sender": sender}
             try:
+                if payload is None:  # _inbox_sighting's note: that sender is over its rate
+                    raise SightingError(f"more than {SIGHTING_RATE_HZ:g} sightings a second from sender "
+                                        f"{sender}: {refused} refused unread so far")
                 sighting = parse_sighting(payload, self.cfg.landmark)
             except SightingError as exc:
                 answer.update(outcome="refused", reason=str(exc))
@@ -565,6 +598,7 @@ class LiveService:
                 "note": self._altitude_note,
             },
             "record_tlog": self.recorder.status() if self.recorder is not None else None,
+            "state_file": self.state_file.status() if self.state_file is not None else None,
             "inject_events": list(self.inject_events),
             "zenoh": dict(self.bus.counters) if self.bus is not None else None,
         }

@@ -19,6 +19,7 @@ from typing import Any
 
 from companion.files import read_small_file
 from companion.fix import Fix
+from companion.settings import checked_float, shown
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +31,8 @@ class StateFile:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
+        self.write_failures = 0  # in a row: logged the first time, then only counted
+        self.last_error: str | None = None
 
     def save(self, fix: Fix) -> bool:
         """Write fix if it is valid (an invalid one never replaces a good one). True if written;
@@ -44,9 +47,19 @@ class StateFile:
         try:
             write_atomic(self.path, data)
         except OSError as exc:
-            log.warning("state file %s: cannot write (%s)", self.path, exc)
+            self.write_failures += 1
+            self.last_error = str(exc)
+            if self.write_failures == 1:  # once: every later fix would say the same
+                log.warning("state file %s: cannot write (%s); counted from now on in the status",
+                            self.path, exc)
             return False
+        if self.write_failures:
+            log.info("state file %s: written again after %d failure(s)", self.path, self.write_failures)
+        self.write_failures, self.last_error = 0, None
         return True
+
+    def status(self) -> dict[str, Any]:
+        return {"path": str(self.path), "write_failures": self.write_failures, "last_error": self.last_error}
 
     def load(self) -> Fix | None:
         """The saved fix with restored=True, or None (missing, unreadable or corrupt: one warning
@@ -115,15 +128,16 @@ def check_fix_fields(d: dict[str, Any]) -> None:
         elif base is int:
             ok = isinstance(v, int) and not isinstance(v, bool)
         elif base is float:
-            ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            v = checked_float(v, f.name)  # ValueError naming it: not a number, huge, not finite
+            ok = True
         else:
             ok = isinstance(v, base)
         if not ok:
-            raise ValueError(f"{f.name} {str(v)[:40]!r} is not a {getattr(base, '__name__', base)}")
+            raise ValueError(f"{f.name} {shown(v)} is not a {getattr(base, '__name__', base)}")
         lo, hi = _RANGES.get(f.name, (0.0, math.inf) if f.name.startswith(("sigma_", "ellipse_"))
                              else (-math.inf, math.inf))
         if base in (int, float) and not lo <= v <= hi:
-            raise ValueError(f"{f.name} {v!r} is outside [{lo}, {hi}]")
+            raise ValueError(f"{f.name} {shown(v)} is outside [{lo}, {hi}]")
 
 
 def write_atomic(path: Path, data: bytes) -> None:
