@@ -70,7 +70,9 @@ def noisy_vectors(rng, lat_deg):
     distance=st.floats(1e3, 50e3),
 )
 def test_one_landmark_without_range_is_the_papers_answer(lat, azimuth, distance):
-    """The square system (no redundancy) reproduces solve_fix (eq. 7/9/11 on the geodesic)."""
+    """The square system (no redundancy) reproduces solve_fix (eq. 7/9/11 on the geodesic) where the
+    paper's point lies on the ray: the same point and covariance, but for the cross-track spread,
+    which is taken at the far end of the along-track 2-sigma interval instead of at the point."""
     w, f = vectors(lat)
     lm = place("mast", lat, 30.0, azimuth, distance)
     ref = solve_fix(w, f, COV_W, COV_F, [lm])
@@ -83,10 +85,21 @@ def test_one_landmark_without_range_is_the_papers_answer(lat, azimuth, distance)
     assert sol.lon_rad == pytest.approx(ref.lon_rad, abs=1e-11)  # 0.06 mm
     assert sol.heading_rad == pytest.approx(ref.heading_rad, abs=1e-12)
     sd = np.sqrt(np.diag(ref.cov))
-    np.testing.assert_allclose(sol.cov / np.outer(sd, sd), ref.cov / np.outer(sd, sd), atol=1e-6)
-    assert sol.ellipse.major_m == pytest.approx(ref.ellipse.major_m, rel=1e-6)
+    np.testing.assert_allclose(sol.cov[2:, :] / np.outer(sd[2:], sd), ref.cov[2:, :] / np.outer(sd[2:], sd),
+                               atol=1e-6)
+    # the lat/lon block in the frame of the line of sight: along it the same; across it the paper's
+    # spread (distance x azimuth sigma) taken at distance + 2 along-track sigmas (the major axis),
+    # at most the landmark's max_range_m
+    rot = np.array([[math.cos(ref.azimuth_rad), math.sin(ref.azimuth_rad)],
+                    [-math.sin(ref.azimuth_rad), math.cos(ref.azimuth_rad)]])
+    got, want = rot @ metric_cov(sol) @ rot.T, rot @ metric_cov(ref) @ rot.T
+    assert got[0, 0] == pytest.approx(want[0, 0], rel=1e-5)
+    reach = min(distance + 2.0 * ref.ellipse.major_m, lm.max_range_m)
+    assert math.sqrt(got[1, 1]) == pytest.approx(math.sqrt(want[1, 1]) * reach / distance, rel=1e-3)
+    assert sol.ellipse.major_m == pytest.approx(ref.ellipse.major_m, rel=1e-5)
     assert fused.landmarks_used == ("mast",) and sol.landmark == "mast"
-    assert all(math.isnan(x.w) for x in fused.residuals)  # no redundancy: nothing can be tested
+    assert all(math.isnan(x.w) for x in fused.residuals if x.kind == "bearing")  # no redundancy
+    assert [(x.kind, x.w) for x in fused.residuals if x.kind == "ray"] == [("ray", 0.0)]  # on the ray
 
 
 def test_three_landmarks_a_few_km_away_fix_the_position_to_metres():

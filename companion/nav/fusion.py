@@ -11,8 +11,10 @@ whitened design matrix A (Teunissen, Adjustment Theory, 2000: nonlinear observat
 their iteration; the prior as pseudo-observations); the geographiclib partials by central
 differences. Outliers by Baarda's w-test (data snooping: Baarda 1968, "A testing procedure for use
 in geodetic networks"; Teunissen, Testing Theory, 2000), a flagged landmark is left out and the fix
-solved again. With one landmark and no range the system is square: the paper's answer (eq. 7/9/11
-on the geodesic, solution.solve_fix), which stays as the plain reference.
+solved again. With one landmark and no range the system is square: its solution is the paper's
+answer (eq. 7/9/11 on the geodesic, solution.solve_fix, which stays as the plain reference), and
+that landmark is solved as a ray (companion.nav.ray): held to the side it was seen from, with the
+cross-track sigma taken where the vehicle may be rather than at the estimate.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from geographiclib.geodesic import Geodesic
 from companion.nav._check import covariance, finite, latitude_rad, vector3
 from companion.nav.constants import radii_of_curvature_m
 from companion.nav.longitude import IllConditionedError, geodesic_longitude, solve_longitude
+from companion.nav.ray import RayModel, bearing_ray
 from companion.nav.solution import (
     STATE,
     FixSolution,
@@ -73,10 +76,13 @@ __all__ = [
 
 class Residual(NamedTuple):
     """One landmark observation at the solution: z - h(x_hat), its sigma, Baarda's w (nan when the
-    observation has no redundancy: it cannot be tested) and its redundancy number (0..1)."""
+    observation has no redundancy: it cannot be tested) and its redundancy number (0..1).
+
+    Kind "ray" (one unranged landmark, companion.nav.ray): how far (m) the unconstrained point lies
+    beyond the ray's ends (the landmark, max_range_m), 0 on it; sigma its along-track 1-sigma."""
 
     landmark: str
-    kind: str  # "bearing" (rad) or "range" (m, horizontal)
+    kind: str  # "bearing" (rad), "range" (m, horizontal) or "ray" (m along the line)
     residual: float
     sigma: float
     w: float
@@ -91,6 +97,7 @@ class Linearization(NamedTuple):
     h_obs: np.ndarray  # m x 5: d(observation)/d(state), landmark observations
     sigma_obs: np.ndarray  # m: their 1-sigma
     lat_rad: float
+    ray: RayModel | None = None  # one unranged landmark: the ray posterior (companion.nav.ray)
 
     def covariance(self, cov_omega_rad2_s2, cov_f_m2_s4) -> np.ndarray:
         """5x5 posterior over STATE for these mean-vector covariances (lon nan without landmarks)."""
@@ -98,6 +105,8 @@ class Linearization(NamedTuple):
         c_x[:3, :3] = cov_omega_rad2_s2
         c_x[3:, 3:] = cov_f_m2_s4
         p4 = self.j_att @ c_x @ self.j_att.T
+        if self.ray is not None:
+            return self.ray.posterior(_whitener(p4)).cov
         if self.h_obs.shape[0] == 0:
             cov = np.full((5, 5), math.nan)
             idx = np.ix_(_PRIOR_ROWS, _PRIOR_ROWS)
@@ -479,6 +488,8 @@ def solve_fused(
     conflicts: list[str] = []
     iterations = 0
     while active:
+        if len(active) == 1 and lms[active[0]].range_m is None:
+            return _ray_fix(lms[active[0]], prior, p4, j_att, w_critical, notes, tuple(conflicts), iterations)
         obs = _observations(lms, active, lat, heading, vehicle_alt_m)
         starts = _candidates(prior, lms, active, problems)
         if not starts and len(active) > 1:
@@ -562,6 +573,55 @@ def solve_fused(
         problems.append("no landmark is left to give a longitude")
     return FusedFix(_no_longitude(lat, heading, roll, pitch, p4, j_att, notes + problems), (), (),
                     tuple(conflicts), empty, "geodesic", iterations)
+
+
+def _ray_fix(lm: Landmark, prior: np.ndarray, p4: np.ndarray, j_att: np.ndarray, w_critical: float,
+             notes: list[str], conflicts: tuple[str, ...], iterations: int) -> FusedFix:
+    """One unranged landmark: the bearing as a ray and the inertial latitude as a measurement, the
+    constrained least-squares fix and its covariance (companion.nav.ray); no longitude only when the
+    line runs along the parallel or Baarda's w-test rejects the ray (the latitude and the sighting
+    disagree)."""
+    lat, heading, roll, pitch = (float(v) for v in prior)
+    empty = Linearization(j_att, np.zeros((0, 5)), np.zeros(0), lat)
+
+    def none(words: str) -> FusedFix:
+        return FusedFix(_no_longitude(lat, heading, roll, pitch, p4, j_att, [*notes, words]), (), (),
+                        conflicts, empty, "geodesic", iterations)
+
+    try:
+        model = bearing_ray(lm.lat_rad, lm.lon_rad, lm.max_range_m, lm.bearing_rad, lm.sigma_bearing_rad,
+                            prior)
+    except IllConditionedError as exc:
+        return none(f"landmark {lm.name!r}: {exc}")
+    l_inv = _whitener(p4)
+    sigma_t, w = model.sigma_t_m(l_inv), model.w(l_inv)
+    azimuth = math.degrees(_wrap(heading + lm.bearing_rad)) % 360.0
+    t0 = model.t0_m
+    beyond = t0 if t0 < 0.0 else t0 - lm.max_range_m if t0 > lm.max_range_m else 0.0
+    if beyond:
+        where = (f"{-t0 / 1e3:.2f} km beyond landmark {lm.name!r}" if t0 < 0.0 else
+                 f"{t0 / 1e3:.1f} km from landmark {lm.name!r}, beyond its max_range_m "
+                 f"{lm.max_range_m / 1e3:.1f} km")
+        words = (f"the inertial latitude {math.degrees(lat):.4f} deg puts the vehicle {where} along its "
+                 f"sighted azimuth {azimuth:.2f} deg, {abs(w):.1f} of its along-track sigmas "
+                 f"{sigma_t / 1e3:.2f} km (w = {w:.1f}")
+        if abs(w) > w_critical:
+            return none(f"{words}, |w| > {w_critical:g}): the latitude and the sighting disagree")
+        notes = [*notes, f"{words}, |w| <= {w_critical:g}): the fix is held on the ray, the side the "
+                         "landmark was seen from"]
+    fix = model.posterior(l_inv)
+    x, cov = fix.x, fix.cov
+    sig = np.array([lm.sigma_bearing_rad])
+    # the bearing's partials in (lat, lon) at the fix; at the landmark itself (t = 0) they are unbounded
+    h_obs = (_linearize(x, _observations([lm], [0], float(x[0]), float(x[2]), None), [lm])[1]
+             if fix.distance_m > 0.0 else np.full((1, 5), math.nan))
+    residuals = (Residual(lm.name, "bearing", fix.bearing_residual_rad, lm.sigma_bearing_rad, math.nan, 0.0),
+                 Residual(lm.name, "ray", float(beyond), sigma_t, float(w), 1.0 if beyond else 0.0))
+    sn, se, corr, ell = horizontal_metres(float(x[0]), cov[:2, :2])
+    sol = FixSolution(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), cov, sn, se, corr, ell,
+                      lm.name, fix.azimuth_rad, tuple(notes))
+    lin = Linearization(j_att, h_obs, sig, float(x[0]), model)
+    return FusedFix(sol, (lm.name,), residuals, conflicts, lin, "geodesic", iterations)
 
 
 def _order_by_information(cov, h_obs, sig, obs, lat) -> list[int]:
