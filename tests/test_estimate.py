@@ -374,9 +374,9 @@ def test_sensor_verdicts():
 @pytest.mark.parametrize("seed", [3, 4])
 def test_a_laser_range_makes_the_10_km_one_landmark_fix_metres(seed):
     """Issue 12's measurement: navigation grade at 49.84 N, one landmark 3.5 km away at azimuth 75
-    deg. Alone its honest fix is ~10 km 1-sigma (the latitude error slides along the line, x tan A)
-    or none at all (seed 3: the latitude error puts the parallel beyond the landmark); with a 2 m
-    range it is a few metres, valid, and right."""
+    deg. Alone its honest fix is ~10 km 1-sigma (the latitude error slides along the line, x tan A;
+    seed 3: the latitude error puts the parallel beyond the landmark, and the fix is held on the
+    ray); with a 2 m range it is a few metres, valid, and right."""
     g = grade("navigation")
     summary, truth, _ = simulated_segment(g, seed, lat_deg=49.84)
     lm = landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"], azimuth_deg=75.0,
@@ -387,7 +387,10 @@ def test_a_laser_range_makes_the_10_km_one_landmark_fix_metres(seed):
         assert bare.ellipse_major_m == pytest.approx(10.3e3, rel=0.05)
         assert "a longer rest cannot make it valid: the residual bias alone" in bare.reason
     else:
-        assert bare.lon_deg is None and "the latitude and the sighting disagree" in bare.reason
+        assert bare.lon_deg is not None and "exceeds max_sigma_m" in bare.reason
+        assert "the fix is held on the ray, the side the landmark was seen from" in bare.notes
+    far = Geodesic.WGS84.Inverse(truth["lat_deg"], truth["lon_deg"], bare.lat_deg, bare.lon_deg)["s12"]
+    assert far < 4 * bare.ellipse_major_m
     ranged = lm._replace(alt_m=150.0, range_m=3500.0 + 1.1, sigma_range_m=2.0)
     cfg = PipelineSettings(landmarks=(ranged,), alt_m=150.0, **configured(g))
     fix = estimate_fix(summary, cfg, HIGHRES)
