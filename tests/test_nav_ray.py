@@ -7,6 +7,7 @@ Coverage bounds are binomial: 3 standard deviations of the fraction about 68.27 
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -184,8 +185,9 @@ def test_the_ray_says_disagree_only_when_the_w_test_does(lat, azimuth, distance,
     sol = fused.solution
     if abs(expect_w) > W_TEST_CRITICAL:
         assert math.isnan(sol.lon_rad) and sol.landmark is None
-        assert any("the latitude and the sighting disagree" in p and f"(w = {expect_w:.1f}" in p
-                   for p in sol.problems), (expect_w, sol.problems)
+        (words,) = [p for p in sol.problems if "the latitude and the sighting disagree" in p]
+        said = float(re.search(r"\(w = (-?[0-9.]+), ", words).group(1))
+        assert said == pytest.approx(expect_w, abs=0.06), words  # printed to 0.1
         return
     assert math.isfinite(sol.lon_rad) and sol.landmark == "mast"
     (ray,) = [x for x in fused.residuals if x.kind == "ray"]
@@ -212,7 +214,7 @@ def test_the_cross_track_sigma_covers_every_distance_within_two_along_track_sigm
     1-sigma d sqrt(sigma_heading^2 + sigma_bearing^2); wherever the latitude error puts the estimate
     (within 2 along-track sigmas of the truth), the fix's cross-track sigma is at least that."""
     lon = 20.0
-    w, f, _ = shifted_rest(lat, lon, azimuth, distance, k, COV_W)
+    w, f, sigma_t = shifted_rest(lat, lon, azimuth, distance, k, COV_W)
     lm = place("mast", lat, lon, azimuth, distance)
     sol = solve_fused(w, f, COV_W, COV_F, [lm]).solution
     assert math.isfinite(sol.lon_rad)
@@ -221,6 +223,27 @@ def test_the_cross_track_sigma_covers_every_distance_within_two_along_track_sigm
     a = sol.azimuth_rad
     across = np.array([-math.sin(a), math.cos(a)])
     assert math.sqrt(across @ metric_cov(sol) @ across) >= 0.99 * needed
+    # the paper's is taken at the estimate's distance: in proportion to it, too small for k < 0
     paper = solve_fix(w, f, COV_W, COV_F, [lm])
-    if paper.landmark is not None and k < -0.5:  # the paper's, at the estimate, is too small
-        assert math.sqrt(across @ metric_cov(paper) @ across) < 0.9 * needed
+    exact = solve_fix(*vectors(lat), COV_W, COV_F, [lm])  # no latitude error: at the true distance
+    if paper.landmark is not None and exact.landmark is not None:
+        ratio = math.sqrt((across @ metric_cov(paper) @ across) / (across @ metric_cov(exact) @ across))
+        assert ratio == pytest.approx((distance + k * sigma_t) / distance, rel=0.01, abs=1e-3)
+
+
+@pytest.mark.parametrize(("lat", "azimuth", "distance"), [(-80.0, 92.8671875, 30990.0), (60.0, 89.0, 60e3)])
+def test_a_line_that_turns_back_across_the_latitude_within_range_is_ambiguous(lat, azimuth, distance):
+    """Near +-90 deg far from the landmark the line of position turns back in latitude (the meridians
+    converge); when both stretches come within the latitude's sigmas, two points of the ray see the
+    landmark at this azimuth (the paper's path finds the second point on the parallel, 51 and 9 km
+    away): no longitude, in words. With max_range_m short of the turn the ray is one stretch."""
+    w, f = vectors(lat)
+    lm = place("mast", lat, 0.0, azimuth, distance)
+    assert solve_fix(w, f, COV_W, COV_F, [lm]).landmark is None  # the paper's path: ambiguous too
+    sol = solve_fused(w, f, COV_W, COV_F, [lm]).solution
+    assert math.isnan(sol.lon_rad)
+    assert any("turns back in latitude" in p and "ambiguous" in p for p in sol.problems), sol.problems
+    near = solve_fused(w, f, COV_W, COV_F, [lm._replace(max_range_m=1.05 * distance)]).solution
+    assert math.isfinite(near.lon_rad) and not near.problems
+    z_major, z_minor, _ = ellipse_errors(near, lat, 0.0)
+    assert max(abs(z_major), abs(z_minor)) < 1e-3  # error-free inputs: the truth

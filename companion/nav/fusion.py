@@ -596,6 +596,11 @@ def _ray_fix(lm: Landmark, prior: np.ndarray, p4: np.ndarray, j_att: np.ndarray,
     l_inv = _whitener(p4)
     sigma_t, w = model.sigma_t_m(l_inv), model.w(l_inv)
     azimuth = math.degrees(_wrap(heading + lm.bearing_rad)) % 360.0
+    if model.ambiguous(math.sqrt(p4[0, 0]), w_critical):
+        return none(f"landmark {lm.name!r}: the bearing line at azimuth {azimuth:.2f} deg turns back in "
+                    f"latitude {model.turn[0] / 1e3:.0f} km from the landmark, within its max_range_m "
+                    f"{lm.max_range_m / 1e3:.0f} km: points on both sides of the turn see it at this azimuth "
+                    "within the latitude's sigmas, longitude is ill-conditioned (ambiguous)")
     t0 = model.t0_m
     beyond = t0 if t0 < 0.0 else t0 - lm.max_range_m if t0 > lm.max_range_m else 0.0
     if beyond:

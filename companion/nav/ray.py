@@ -113,6 +113,21 @@ class RayModel(NamedTuple):
     t0_m: float  # unconstrained signed distance (negative: beyond the landmark)
     beta0_rad: float
     d: np.ndarray  # 2x2: d(lat, azimuth)/d(t, beta) at (t0, beta0)
+    turn: tuple[float, float, float] | None = None  # (t, its lat, the lat at max_range_m) where the
+    # line of position turns back in latitude within the ray, None where its latitude is monotonic
+
+    def ambiguous(self, sigma_lat_rad: float, k: float) -> bool:
+        """Do both stretches of a ray that turns back in latitude come within k sigmas of the
+        inertial latitude? Then two points of the ray see the landmark at this azimuth."""
+        if self.turn is None:
+            return False
+        _, lat_turn, lat_far = self.turn
+        lo, hi = self.prior[0] - k * sigma_lat_rad, self.prior[0] + k * sigma_lat_rad
+
+        def reaches(a: float, b: float) -> bool:
+            return max(a, b) >= lo and min(a, b) <= hi
+
+        return reaches(self.lat0, lat_turn) and reaches(lat_turn, lat_far)
 
     def square_covariance(self, l_inv: np.ndarray) -> np.ndarray:
         """5x5 covariance of z = (t, beta, heading, roll, pitch) of the unconstrained square system:
@@ -201,4 +216,38 @@ def bearing_ray(lat0: float, lon0: float, max_range_m: float, bearing_rad: float
         raise IllConditionedError(f"no point of the bearing line at azimuth {math.degrees(azimuth):.2f} deg "
                                   f"reaches latitude {math.degrees(lat_p):.4f} deg")
     return RayModel(lat0, lon0, max_range_m, bearing_rad, sigma_bearing_rad, np.asarray(prior, float).copy(),
-                    t, beta, _jacobian(lat0, lon0, beta, t))
+                    t, beta, _jacobian(lat0, lon0, beta, t), _turn(lat0, lon0, azimuth, beta, max_range_m))
+
+
+def _on_line(lat0: float, lon0: float, azimuth: float, beta: float, t: float) -> tuple[float, float, float]:
+    """The point of the line of position at distance t: (beta, lat, d lat / d t along the line)."""
+    d = _jacobian(lat0, lon0, beta, t)
+    for _ in range(MAX_NEWTON):  # a chord iteration: d azimuth / d beta barely moves with beta
+        step = _wrap(azimuth - _observed(lat0, lon0, beta, t)[1]) / d[1, 1]
+        beta = _wrap(beta + step)
+        if abs(step) < 1e-12:
+            break
+    d = _jacobian(lat0, lon0, beta, t)
+    # along the line the azimuth stays: d beta / d t = -d11^-1 d10 (implicit function)
+    return beta, _observed(lat0, lon0, beta, t)[0], d[0, 0] - d[0, 1] * d[1, 0] / d[1, 1]
+
+
+def _turn(lat0: float, lon0: float, azimuth: float, beta: float, max_range_m: float):
+    """Where the line of position turns back in latitude within (0, max_range_m], if it does.
+
+    Its latitude slope along the line is cos A / M less the meridians' convergence times the
+    distance (first order in t), so one sign at both ends means none between; otherwise the turn
+    is found by bisection on the slope's sign."""
+    near = _on_line(lat0, lon0, azimuth, beta, 1.0)
+    far = _on_line(lat0, lon0, azimuth, near[0], max_range_m)
+    if near[2] * far[2] > 0:
+        return None
+    lo, hi, b = 1.0, max_range_m, near[0]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        b, _, slope = _on_line(lat0, lon0, azimuth, b, mid)
+        lo, hi = (mid, hi) if slope * near[2] > 0 else (lo, mid)
+        if hi - lo < 1.0:
+            break
+    t_turn = 0.5 * (lo + hi)
+    return t_turn, _on_line(lat0, lon0, azimuth, b, t_turn)[1], far[1]
