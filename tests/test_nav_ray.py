@@ -77,8 +77,9 @@ def rest_at(rng, lat, lon, azimuth, distance, cov_w):
 
 
 def test_issue_17_site_every_rest_gets_an_honest_longitude():
-    """Today 12 % of these rests get no longitude (the latitude's 2.3 km 1-sigma puts the parallel
-    beyond the landmark) and 6 % of the others lie beyond 4 sigma across the line (up to 1,600).
+    """Before the ray, 12 % of these rests got no longitude (the latitude's 2.3 km 1-sigma puts the
+    parallel beyond the landmark) and 7 % of the others lay beyond 4 sigma across the line (up to
+    1,650; 1000 rests).
 
     The major axis (the horizontal sigma) covers as a Gaussian at 1 sigma; at 2 sigma it may cover
     more: a fix held at the landmark is 4.2 km / 3.5 km = 1.2 along-track sigmas from the truth.

@@ -27,6 +27,10 @@ the truth under C_z is never larger than the unconstrained solution's, which is 
 stays the honest covariance, with no more confidence than the paper's. The truncated posterior's
 smaller sigma (a truncated Gaussian's) holds only on average over a prior on t: at a fixed truth
 far out on the ray, a latitude error of 3.5 sigma put a fix 4.6 of those sigmas off in a Monte Carlo.
+So a fix held at the landmark keeps an ellipse reaching past it, onto the side it cannot be seen
+from: no ellipse is right at every truth near the end of a ray, and this one errs on the safe side
+(at a fixed truth its major axis covers as a Gaussian at 1 sigma and at least as one at 2 sigma).
+Where the paper's point lies on the ray (0 <= t0 <= max_range_m) the fix is the paper's.
 
 The cross-track sigma. The cross-track error of a vehicle at distance t is t x (the azimuth error).
 Linearised at the estimate it is taken at t_hat, while the truth may lie much farther out (issue 17:
@@ -40,6 +44,10 @@ once. Where sigma_t is small against the distance this is the paper's ellipse; w
 cross-track axis (metres) widens and the along-track one (kilometres, the horizontal sigma) does not.
 The widening is added as the extra variance (m12(t_hi)^2 - m12(t_hat)^2) sigma_beta^2 across the line,
 so the covariance only grows.
+
+Far from the landmark near +-90 deg the line of position turns back in latitude (the meridians
+converge): where both stretches either side of the turn come within the latitude's sigmas, two
+points of the ray see the landmark at this azimuth and there is no longitude (RayModel.ambiguous).
 """
 
 from __future__ import annotations
