@@ -12,7 +12,7 @@ import re
 import numpy as np
 import pytest
 from helpers_landmark import COV_F, COV_W, GEOD, HEADING, ellipse_errors, metric_cov, place, vectors
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from companion.nav import latitude, radii_of_curvature_m, solve_fix, solve_fused
@@ -208,6 +208,7 @@ def test_the_ray_says_disagree_only_when_the_w_test_does(lat, azimuth, distance,
 
 
 @settings(max_examples=30, deadline=None)
+@example(lat=SITE[0], azimuth=311.0, distance=4200.0, k=-2.0)  # issue 17: the estimate 290 m from it
 @given(lat=st.floats(-60, 60), azimuth=AZIMUTHS, distance=st.floats(500.0, 20e3), k=st.floats(-2.0, 2.0))
 def test_the_cross_track_sigma_covers_every_distance_within_two_along_track_sigmas(lat, azimuth, distance, k):
     """Issue 17: an estimate 283 m from the landmark, the vehicle 4.2 km from it, and a 0.18 m minor
