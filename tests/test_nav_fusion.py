@@ -6,56 +6,20 @@ import math
 
 import numpy as np
 import pytest
-from geographiclib.geodesic import Geodesic
+from helpers_landmark import COV_F, COV_W, GEOD, HEADING, error_ne, metric_cov, place, r, vectors
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.nav import (
     Landmark,
-    dcm_body_to_ned,
-    earth_rate_ned_rad_s,
     horizontal_distance_m,
     radii_of_curvature_m,
     rest_time_to_sigma_s,
     solve_fix,
     solve_fused,
-    specific_force_ned_m_s2,
 )
 from companion.nav.constants import DEG_PER_H_TO_RAD_S, WGS84_A_M, WGS84_E2
 from companion.nav.fusion import W_TEST_CRITICAL
-
-GEOD = Geodesic.WGS84
-r = math.radians
-HEADING, ROLL, PITCH = 37.0, 1.5, -2.0
-# navigation grade (NAVIGATION.md table): 0.003 deg/h, 25 ug residual bias; some white noise on top
-COV_W = (0.003 * DEG_PER_H_TO_RAD_S) ** 2 * np.eye(3)
-COV_F = (25e-6 * 9.80665) ** 2 * np.eye(3)
-
-
-def vectors(lat_deg, heading_deg=HEADING):
-    c_nb = dcm_body_to_ned(r(ROLL), r(PITCH), r(heading_deg)).T
-    return c_nb @ earth_rate_ned_rad_s(r(lat_deg)), c_nb @ specific_force_ned_m_s2(r(lat_deg))
-
-
-def place(name, lat_deg, lon_deg, azimuth_deg, distance_m, *, sigma_deg=0.01, bearing_error_deg=0.0,
-          sigma_range_m=None, range_error_m=0.0, heading_deg=HEADING, alt_m=None):
-    """A landmark at (azimuth, distance) from the true position, sighted with the given errors."""
-    g = GEOD.Direct(lat_deg, lon_deg, azimuth_deg, distance_m)
-    rng = None if sigma_range_m is None else distance_m + range_error_m
-    return Landmark(name, r(g["lat2"]), r(g["lon2"]), r(azimuth_deg + bearing_error_deg - heading_deg),
-                    r(sigma_deg), alt_m=alt_m, range_m=rng, sigma_range_m=sigma_range_m)
-
-
-def error_ne(sol, lat_deg, lon_deg):
-    """North and east error (m) of a solution against the truth, by geographiclib."""
-    g = GEOD.Inverse(lat_deg, lon_deg, math.degrees(sol.lat_rad), math.degrees(sol.lon_rad))
-    return g["s12"] * math.cos(r(g["azi1"])), g["s12"] * math.sin(r(g["azi1"]))
-
-
-def metric_cov(sol):
-    m, n = radii_of_curvature_m(sol.lat_rad)
-    s = np.diag([m, n * math.cos(sol.lat_rad)])
-    return s @ sol.cov[:2, :2] @ s
 
 
 def noisy_vectors(rng, lat_deg):
@@ -70,7 +34,9 @@ def noisy_vectors(rng, lat_deg):
     distance=st.floats(1e3, 50e3),
 )
 def test_one_landmark_without_range_is_the_papers_answer(lat, azimuth, distance):
-    """The square system (no redundancy) reproduces solve_fix (eq. 7/9/11 on the geodesic)."""
+    """The square system (no redundancy) reproduces solve_fix (eq. 7/9/11 on the geodesic) where the
+    paper's point lies on the ray: the same point and covariance, but for the cross-track spread,
+    which is taken at the far end of the along-track 2-sigma interval instead of at the point."""
     w, f = vectors(lat)
     lm = place("mast", lat, 30.0, azimuth, distance)
     ref = solve_fix(w, f, COV_W, COV_F, [lm])
@@ -83,10 +49,21 @@ def test_one_landmark_without_range_is_the_papers_answer(lat, azimuth, distance)
     assert sol.lon_rad == pytest.approx(ref.lon_rad, abs=1e-11)  # 0.06 mm
     assert sol.heading_rad == pytest.approx(ref.heading_rad, abs=1e-12)
     sd = np.sqrt(np.diag(ref.cov))
-    np.testing.assert_allclose(sol.cov / np.outer(sd, sd), ref.cov / np.outer(sd, sd), atol=1e-6)
-    assert sol.ellipse.major_m == pytest.approx(ref.ellipse.major_m, rel=1e-6)
+    np.testing.assert_allclose(sol.cov[2:, :] / np.outer(sd[2:], sd), ref.cov[2:, :] / np.outer(sd[2:], sd),
+                               atol=1e-6)
+    # the lat/lon block in the frame of the line of sight: along it the same; across it the paper's
+    # spread (distance x azimuth sigma) taken at distance + 2 along-track sigmas (the major axis),
+    # at most the landmark's max_range_m
+    rot = np.array([[math.cos(ref.azimuth_rad), math.sin(ref.azimuth_rad)],
+                    [-math.sin(ref.azimuth_rad), math.cos(ref.azimuth_rad)]])
+    got, want = rot @ metric_cov(sol) @ rot.T, rot @ metric_cov(ref) @ rot.T
+    assert got[0, 0] == pytest.approx(want[0, 0], rel=1e-5)
+    reach = min(distance + 2.0 * ref.ellipse.major_m, lm.max_range_m)
+    assert math.sqrt(got[1, 1]) == pytest.approx(math.sqrt(want[1, 1]) * reach / distance, rel=1e-3)
+    assert sol.ellipse.major_m == pytest.approx(ref.ellipse.major_m, rel=1e-5)
     assert fused.landmarks_used == ("mast",) and sol.landmark == "mast"
-    assert all(math.isnan(x.w) for x in fused.residuals)  # no redundancy: nothing can be tested
+    assert all(math.isnan(x.w) for x in fused.residuals if x.kind == "bearing")  # no redundancy
+    assert [(x.kind, x.w) for x in fused.residuals if x.kind == "ray"] == [("ray", 0.0)]  # on the ray
 
 
 def test_three_landmarks_a_few_km_away_fix_the_position_to_metres():
