@@ -25,6 +25,7 @@ from geographiclib.geodesic import Geodesic
 
 from companion.nav import Landmark
 from companion.nav.strapdown import Motion
+from companion.segment import SegmentSummary
 
 _GEOD = Geodesic.WGS84
 
@@ -130,3 +131,30 @@ def carried_notes(held: dict[str, HeldSighting], used: tuple[str, ...]) -> list[
                        f"{math.degrees(math.sqrt(h.var_turn_rad2)):.2g} deg, displacement 1-sigma "
                        f"{h.sigma_d_m:.2g} m)")
     return out
+
+
+@dataclass(frozen=True)
+class Handover:
+    """What a boot of the autopilot hands the next one (companion.runner): the sightings of the
+    rest it ended in, and that rest's means. A reboot is a gap like any other: they survive it
+    only if the next boot begins at rest and its first rest agrees with this one (rests_agree)."""
+
+    held: dict[str, HeldSighting]
+    pre: SegmentSummary
+
+
+def rests_agree(pre: SegmentSummary, cur: SegmentSummary, limit: float) -> bool:
+    """Did the vehicle stay put between two rests whose motion was not seen (a reboot)? Their
+    mean gyro and specific force, each with its batch-means covariance (independent data), must
+    agree: chi-square with 6 degrees of freedom at most ``limit``. It sees a turn or a tilt, not
+    a translation without either (no IMU can), as the outage test of a rest does."""
+    stat = 0.0
+    for a, ca, b, cb in ((pre.omega_b_rad_s, pre.cov_omega_rad2_s2, cur.omega_b_rad_s, cur.cov_omega_rad2_s2),
+                         (pre.f_b_m_s2, pre.cov_f_m2_s4, cur.f_b_m_s2, cur.cov_f_m2_s4)):
+        d = np.asarray(b) - np.asarray(a)
+        v = ca + cb + np.diag((np.abs(a) * 2.0**-24) ** 2 + 1e-30)  # float32 readings' resolution
+        try:
+            stat += float(d @ np.linalg.solve(v, d))
+        except np.linalg.LinAlgError:
+            return False
+    return bool(stat <= limit)

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion.carry import HeldSighting, carry, not_used
+from companion.carry import Handover, HeldSighting, carry, not_used, rests_agree
 from companion.estimate import (
     StreamFacts,
     accel_bias_m_s2,
@@ -382,8 +382,8 @@ class _Rows:
 
 class _Segment:
     __slots__ = ("armed", "armed_t", "base_thr", "breaks", "check", "configured", "fifo", "first_used",
-                 "fixes", "followed_in", "held", "last_t", "n_rest", "next_thr", "onset_t", "stats",
-                 "transferred", "turn_ref")
+                 "fixes", "followed_in", "handover", "held", "last_t", "n_rest", "next_thr", "onset_t",
+                 "stats", "transferred", "turn_ref")
 
     def __init__(self, stats: PiecewiseStats, first_used: int, onset_t: float):
         self.stats = stats
@@ -405,6 +405,7 @@ class _Segment:
         self.held: dict[str, HeldSighting] = {}
         self.followed_in = False  # the motion from the previous rest was followed, within max_carry_m
         self.configured = False  # the configured landmarks are held as sighted here
+        self.handover: Handover | None = None  # the boot before's, until this rest's first fix tests it
         self.turn_ref: tuple[float, np.ndarray] | None = None  # integrated (s, attitude) at acquisition
 
 
@@ -524,16 +525,22 @@ def _rows_of(rows: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class Pipeline:
     """IMU batches in, events out. ``feed`` any batch sizes; ``finish`` at the end of a log."""
 
-    def __init__(self, settings: PipelineSettings | None = None, *, configured_sightings: bool = True):
+    def __init__(self, settings: PipelineSettings | None = None, *, configured_sightings: bool = True,
+                 handover: Handover | None = None):
         """``configured_sightings``: the configured landmarks are sighted at this pipeline's first
-        rest; False after an autopilot reboot (the vehicle may have moved meanwhile: they are not
-        used, and the fixes say so)."""
+        rest; False after an autopilot reboot. ``handover``: what the boot before held when it
+        ended at rest (Pipeline.handover): used if this boot begins at rest and its first rest
+        agrees with that one; else the fixes say why not."""
         self.settings = settings if settings is not None else PipelineSettings()
         self._configured_pending = configured_sightings
+        self._handover = handover
+        self._moved = False  # a motion decision since start (a handover needs none before its rest)
         # sightings that can no longer be used, by landmark name: the note every later fix carries
-        self._lost: dict[str, str] = {} if configured_sightings else {
-            lm.name: not_used(lm.name, "was sighted before the autopilot rebooted")
-            for lm in self.settings.landmarks}
+        # (those of the boot before provisionally, while a handover is pending)
+        names = [lm.name for lm in self.settings.landmarks] if not configured_sightings else []
+        names += list(handover.held) if handover is not None else []
+        self._lost: dict[str, str] = {n: not_used(n, "was sighted before the autopilot rebooted")
+                                      for n in dict.fromkeys(names)}
         self._counters = PipelineCounters()
         self._forced_done = 0  # forced-motion count of finished runs
         self._filled_done = 0  # and their filled samples
@@ -911,6 +918,8 @@ class Pipeline:
         ``push_current(queue)`` puts that sample into a _Rows; ``routed``: it is already in
         run.recent (array path).
         """
+        if tr.kind in ("motion", "moving"):
+            self._moved = True
         if tr.kind == "motion":
             self._counters.motion_events += 1
             events.append(MotionStarted(tk))
@@ -1099,6 +1108,15 @@ class Pipeline:
 
     def _emit_fix(self, run: _Run, seg: _Segment, final: bool, events) -> None:
         summary = seg.stats.summary()
+        if seg.handover is not None:
+            h, seg.handover = seg.handover, None
+            if rests_agree(h.pre, summary, run.outage_threshold):
+                seg.held = h.held | seg.held
+                for name in h.held:
+                    self._lost.pop(name, None)
+            else:
+                self._lose(h.held, "was sighted before the autopilot rebooted, and the rest after it does "
+                                   "not agree with the rest before (the vehicle moved)")
         facts = self._facts(run)
         settings = dataclasses.replace(self.settings,
                                        landmarks=tuple(h.effective() for h in seg.held.values()))
@@ -1113,6 +1131,21 @@ class Pipeline:
 
     # ------------------------------------------------------------------ sightings between rests
 
+    def handover(self) -> Handover | None:
+        """What the next boot may keep, taken before finish() when the autopilot rebooted: the
+        sightings of the rest the stream ended in, if it ended at rest (None otherwise)."""
+        run = self._run
+        seg = run.seg if run is not None else None
+        if seg is None or seg.check is not None or self._state not in ("collecting", "fixed"):
+            return None
+        if seg.stats.n < 2 or not seg.held:
+            return None
+        held = seg.held
+        if seg.configured and not seg.fixes:  # too short to count as the configured ones' rest
+            configured = set(self.settings.landmarks)
+            held = {n: h for n, h in held.items() if h.landmark not in configured}
+        return Handover(dict(held), seg.stats.summary()) if held else None
+
     def _lose(self, held: dict[str, HeldSighting], why: str) -> None:
         for name in held:
             self._lost[name] = not_used(name, why)
@@ -1120,6 +1153,12 @@ class Pipeline:
     def _arrive(self, run: _Run, seg: _Segment) -> None:
         """A rest was acquired: the sightings it may use (the configured ones at the first rest,
         else those carried through the motion since the last) and whether that motion was followed."""
+        if self._handover is not None:  # the first rest after a reboot: still where it was?
+            h, self._handover = self._handover, None
+            if self._moved:
+                self._lose(h.held, "was sighted before the autopilot rebooted, and the vehicle moved since")
+            else:
+                seg.handover = h  # tested on this rest's first fix
         if self._configured_pending:  # until a rest lasts min_rest_s (a fix): short stops do not count
             seg.held = {lm.name: HeldSighting(lm) for lm in self.settings.landmarks}
             seg.configured = True

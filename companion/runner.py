@@ -59,14 +59,17 @@ class StreamPipelines:
         current = self._active.get(key)
         fed = Fed(epoch, [])
         if current is None or current[0] != epoch:
+            handover = None
             if current is not None:  # the autopilot rebooted: its clock restarted
                 fed.closed_epoch = current[0]
+                handover = current[1].handover()
                 fed.closed_events = current[1].finish()
                 self._done[key] = current[1].counters.plus(self._done.get(key))
             # the configured landmarks were sighted at the first rest of the first boot: after a
             # reboot the vehicle may have moved unseen (companion.carry)
             first_boot = current is None and key not in self._done
-            current = self._active[key] = (epoch, Pipeline(self.settings, configured_sightings=first_boot))
+            current = self._active[key] = (epoch, Pipeline(self.settings, configured_sightings=first_boot,
+                                                            handover=handover))
             for t_s in self._armed.pop(key, ()):
                 current[1].note_armed(t_s)
         fed.events = current[1].feed(batch)

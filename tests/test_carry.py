@@ -125,23 +125,30 @@ def test_a_live_sighting_at_the_second_rest_is_used_as_seen_there():
     assert second.valid and _sigmas_off(second, rests[1]) < 4.0 and "carried" not in second.notes
 
 
-def test_after_a_reboot_the_configured_sighting_is_not_used():
-    """A new boot of the autopilot (a new clock epoch) may follow a move nobody saw."""
-    sim = _two_rests(0.0, seed=11)
-    rests = sim.truth["stationary_segments"]
-    cfg = PipelineSettings(landmarks=(_landmark(rests[0]),), **CONFIGURED)
+def _rebooted(sim, cfg, at_s: float):
+    """The stream through StreamPipelines, the autopilot rebooting (a new clock epoch) at at_s."""
     pipes = StreamPipelines(cfg)
     key = ("HIGHRES_IMU", 1, 0)
-    half = sim.t_s.shape[0] // 2
+    cut = int(np.searchsorted(sim.t_s, at_s))
     events = []
-    for epoch, (a, b) in enumerate(((0, half), (half, sim.t_s.shape[0]))):
+    for epoch, (a, b) in enumerate(((0, cut), (cut, sim.t_s.shape[0]))):
         for c in range(a, b, 1000):
             d = min(b, c + 1000)
             fed = pipes.feed(key, epoch, ImuBatch(sim.t_s[c:d], sim.omega_b_rad_s[c:d], sim.f_b_m_s2[c:d]))
             events += fed.closed_events + fed.events
-    events += pipes.finish()[key][1]
-    fixes = _final_fixes(events)
-    assert fixes[0].valid
-    assert not fixes[-1].valid
-    assert fixes[-1].reason == ("landmark 'mast' was sighted before the autopilot rebooted: not used; "
-                                "sight it again")
+    return _final_fixes(events + pipes.finish()[key][1])
+
+
+def test_a_reboot_at_rest_keeps_the_sighting_and_one_with_motion_after_it_does_not():
+    """A reboot is a gap like any other: the sighting survives it when the new boot begins at rest
+    and its first rest agrees with the one before (means within their covariance); when the new
+    boot begins in the turn, the vehicle moved unseen and the fixes say so."""
+    sim = _two_rests(90.0, seed=11)
+    rests = sim.truth["stationary_segments"]
+    cfg = PipelineSettings(landmarks=(_landmark(rests[0]),), **CONFIGURED)
+    at_rest = _rebooted(sim, cfg, rests[0]["t_start_s"] + 150.0)  # mid-rest
+    assert len(at_rest) == 3 and all(f.valid for f in at_rest[:2])
+    assert _sigmas_off(at_rest[1], rests[0]) < 4.0 and at_rest[1].landmarks_used == ["mast"]
+    turning = _rebooted(sim, cfg, rests[0]["t_end_s"] + 7.0)  # half way through the 15 s turn
+    assert turning[0].valid and not turning[-1].valid
+    assert turning[-1].reason == "landmark 'mast' was sighted before the autopilot rebooted: not used; sight it again"

@@ -553,15 +553,15 @@ def test_reboot_starts_a_new_pipeline_and_injection_starts_over(sim, tmp_path):
         assert_same_fix(live_fix.to_dict(), replay_fix.to_dict())
     # Both boots' rests lie at the same IMU times (9..39 s since boot): a new pipeline each.
     assert finals[0].t_end_s == finals[1].t_end_s and finals[0].lat_deg != finals[1].lat_deg
-    # The injector started over with the new boot: a second origin command, for a boot-2 fix.
+    # The injector started over with the new boot. The landmark was sighted before it, and the
+    # vehicle drove off and taxied again across the reboot: boot 2 may not use it (it was, and
+    # its origin went out with a longitude from a bearing seen elsewhere), so no second origin.
     resets = [e for e in service.of(InjectEvent) if e.outcome == "reset"]
     assert len(resets) == 1
-    boot2 = updates[[e.fix for e in updates].index(finals[0]) + 1 :]
-    boot2_positions = {(round(e.fix.lat_deg * 1e7), round(e.fix.lon_deg * 1e7)) for e in boot2}
+    assert finals[1].lon_deg is None and not finals[1].valid
+    assert "'mast' was sighted before the autopilot rebooted: not used; sight it again" in finals[1].reason
     origin = records_of(read_record(rec), "COMMAND_INT", 611)
-    assert len(origin) == 2
-    assert (origin[1]["fields"]["x"], origin[1]["fields"]["y"]) in boot2_positions
-    assert origin[1]["imu_time_s"] < finals[1].t_end_s  # sent on boot 2's clock, while at rest
+    assert len(origin) == 1 and origin[0]["imu_time_s"] < finals[0].t_end_s
 
 
 @pytest.mark.parametrize(
