@@ -151,4 +151,5 @@ def test_a_reboot_at_rest_keeps_the_sighting_and_one_with_motion_after_it_does_n
     assert _sigmas_off(at_rest[1], rests[0]) < 4.0 and at_rest[1].landmarks_used == ["mast"]
     turning = _rebooted(sim, cfg, rests[0]["t_end_s"] + 7.0)  # half way through the 15 s turn
     assert turning[0].valid and not turning[-1].valid
-    assert turning[-1].reason == "landmark 'mast' was sighted before the autopilot rebooted: not used; sight it again"
+    assert turning[-1].reason == ("landmark 'mast' was sighted before the autopilot rebooted: not used; "
+                                  "sight it again")
