@@ -32,6 +32,13 @@ FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
 CLUSTER_MAX = 128  # samples held at most before a cluster of gaps is filled with what there is
 FIT_S = 2.0  # the model is fitted on this much of the stream before the gap
 REFIT_S = 1.0  # and fitted again when it is older than this
+# A run of k lost samples is filled with k real ones (up to LEVEL_MAX) on each side of it: the
+# level of the fills (the model's constant, solved with them) is then known from as many samples
+# as were lost. With AR_ORDER on each side only, 48 fills of a quiet gyro shared one level error
+# of about a sample's noise: the low-passed stream stood 4 of its sigmas off and the detector saw
+# motion (a 5 % bursty loss split a quiet rest), and in the means 48 fills counted as one sample
+# repeated 48 times.
+LEVEL_MAX = 64
 KEPT_ROWS = 64  # live rows gathered before they go into the history at once
 
 
@@ -132,6 +139,7 @@ class GapFiller:
         self.pending_x: list[np.ndarray] = []
         self.pending_real: list[bool] = []
         self.real_run = 0  # consecutive real samples at the end of the open cluster
+        self.need_after = order  # real samples after the newest lost run before the cluster closes
         self.pending_linear = False  # the open cluster began before there was a model
         self.filled = 0  # samples filled
         self.unfilled_gaps = 0  # runs of lost samples longer than fill_max
@@ -189,6 +197,7 @@ class GapFiller:
             self.pending_x.extend([np.full(6, np.nan)] * k)
             self.pending_real.extend([False] * k)
             self.real_run = 0
+            self.need_after = max(self.need_after, self.order, min(k, LEVEL_MAX))
         self.t_last = t_s
         if not self.pending_t:
             self._emit(out, [t_s], x[None], [True])
@@ -197,7 +206,7 @@ class GapFiller:
         self.pending_x.append(x)
         self.pending_real.append(True)
         self.real_run += 1
-        if self.real_run >= self.order or len(self.pending_t) >= CLUSTER_MAX:
+        if self.real_run >= self.need_after or len(self.pending_t) >= CLUSTER_MAX:
             self._close(out)
         return out, None
 
@@ -212,7 +221,7 @@ class GapFiller:
             return
         xs = np.array(self.pending_x)
         real = np.array(self.pending_real)
-        ctx = self.history[-self.order:]
+        ctx = self.history[-max(self.order, min(self.need_after, self.context)):]  # not across a cut
         t = np.array(self.pending_t)
         with np.errstate(all="ignore"):  # readings beyond any sensor's range may overflow
             if self.pending_linear:  # no model yet: straight lines between the neighbours
@@ -228,6 +237,7 @@ class GapFiller:
         self.filled += int(np.count_nonzero(~real))
         t = self.pending_t
         self.pending_t, self.pending_x, self.pending_real, self.real_run = [], [], [], 0
+        self.need_after = self.order
         self._emit(out, t, xs, real.tolist())
 
     def _can_fill(self) -> bool:
