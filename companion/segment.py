@@ -18,7 +18,9 @@ the plain means of blocks of g H samples would, for white and for correlated noi
 white noise of per-sample covariance S a block mean has covariance S sum(u^2) / sum(u)^2 with
 sum(u) = g H and sum(u^2) = (g - 1/4) H; the scatter C of K block means therefore gives the
 white-equivalent (long-run) covariance S_eff = C sum(u)^2 / sum(u^2), and the Tukey mean of the
-segment has cov = S_eff sum(w^2) / sum(w)^2. Neighbouring blocks share one half-ramp (correlation
+segment has cov = S_eff sum(w^2) / sum(w)^2, times nu / (nu - 2) for the nu = K - 1 degrees of
+freedom of the scatter (:func:`student_inflation`: the error in units of its own sigma then has
+unit variance, however few blocks there are). Neighbouring blocks share one half-ramp (correlation
 1/(8 g - 2) for white noise), which biases the scatter low by about 2 rho / K: negligible.
 Assumption: the noise is stationary over the segment with correlation times below a block;
 error slower than that (bias drift over the whole segment) is indistinguishable from a constant
@@ -70,6 +72,19 @@ class SegmentSummary(NamedTuple):
     @property
     def duration_s(self) -> float:
         return self.t_end_s - self.t_start_s
+
+
+def student_inflation(dof: int) -> float:
+    """nu / (nu - 2): the variance of Student's t with nu degrees of freedom (inf for nu <= 2).
+
+    A covariance estimated from K block means has nu = K - 1 degrees of freedom, so an error in
+    units of its own estimated sigma is t-distributed, not normal (Student 1908; e.g. Flyvbjerg &
+    Petersen 1989 on the error of a batch-means error). Scaling the estimate by nu / (nu - 2)
+    gives that standardised error unit variance. The tails stay t's: with 15 blocks (the first
+    fix of a rest, 30 s of 2 s hops) an error beyond 4 of its sigmas is 1 in 760 with the plain
+    estimate, 1 in 1400 scaled (a normal error: 1 in 16000). The factor is 1.4 with 8 blocks,
+    1.07 to 1.03 with the 32 to 64 of a long rest."""
+    return dof / (dof - 2.0) if dof > 2 else math.inf
 
 
 def _hops(x: np.ndarray, nb: int, b: int) -> np.ndarray:
@@ -262,7 +277,7 @@ class SegmentStats:
             g, h = self._group, self.block_len
             u1 = g * self._hump_sum  # block weights: sum u and sum u^2 (module docstring)
             u2 = (g - 1) * h + 2.0 * self._ramp_sq
-            cov = scatter * (u1 * u1 / u2) * factor
+            cov = scatter * (u1 * u1 / u2) * factor * student_inflation(nblk - 1)
             model, blocks = "batch means", nblk
             block_s = g * h * self.sample_period_s
         else:

@@ -243,7 +243,8 @@ def test_long_segment_is_identical_for_any_split(n, hop, taper, max_blocks, cuts
         d = means - means.mean(axis=0)
         scatter = d.T @ d / (len(means) - 1)
         u1, u2 = group * hop, (group - 0.25) * hop  # sum u, sum u^2 (module docstring)
-        cov = scatter * u1 * u1 / u2 * a.variance_factor
+        nu = len(means) - 1  # Student's t: the scatter's degrees of freedom (segment.student_inflation)
+        cov = scatter * u1 * u1 / u2 * a.variance_factor * (nu / (nu - 2) if nu > 2 else math.inf)
         np.testing.assert_allclose(a.cov_omega_rad2_s2, cov[:3, :3], rtol=1e-9, atol=1e-30)
         np.testing.assert_allclose(a.cov_f_m2_s4, cov[3:, 3:], rtol=1e-9, atol=1e-30)
         assert a.block_s == pytest.approx(group * hop * 0.01)
