@@ -18,8 +18,9 @@ model exists, lost samples get straight lines.
 
 State (:class:`GapFiller`): the last samples out (real and filled, for the model and as the
 context before a gap), the model and how many samples ago it was fitted, and the open cluster
-(the samples after a gap, held until AR_ORDER consecutive ones arrived, so that the fill sees
-both sides). :meth:`GapFiller.push` is the reference; :meth:`GapFiller.feed` passes gap-free
+(the samples after a gap, held until as many consecutive ones arrived as were lost, at least
+AR_ORDER and at most LEVEL_MAX, so that the fill sees both sides and its level is known from as
+many samples as it replaces). :meth:`GapFiller.push` is the reference; :meth:`GapFiller.feed` passes gap-free
 stretches through at once and gives the same output for any batch split.
 """
 
