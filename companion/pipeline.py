@@ -35,7 +35,7 @@ from companion.settings import PipelineSettings
 from companion.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
 from companion.turn import GyroIntegrator
 
-RATE_SAMPLES = 17  # the sample period is the median of the first 16 intervals of a run
+RATE_SAMPLES = 17  # the sample period: the median of the first 16 intervals of a run, those of one period
 SCALAR_BATCH_MAX = 48  # batches up to this size take the per-sample path (no numpy overhead)
 LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks of this size
 # An outage the rest survives: the chance that the means before and after, at rest, disagree by
@@ -769,7 +769,9 @@ class Pipeline:
                 continue
             ts = self._pre.times()
             d = np.diff(ts)
-            period = sorted_median(d)
+            # intervals of one period: lost samples make longer ones (multiples), and at 20 % loss
+            # 8 of 16 intervals are longer 1 run in 140: the plain median then made 200 Hz 100 Hz
+            period = sorted_median(d[d <= 1.5 * np.min(d[d > 0.0], initial=np.inf)])
             gaps = np.nonzero(d > self.settings.estimate.max_gap_periods * period)[0]
             if gaps.size:
                 g = int(gaps[-1]) + 1

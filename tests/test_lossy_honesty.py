@@ -177,3 +177,16 @@ def test_the_batch_means_sigma_holds_with_few_blocks():
         z2.append(mean**2 / var)
     assert float(np.mean(z2)) == pytest.approx(1.0, abs=0.12)
     assert student_inflation(9) == pytest.approx(9 / 7) and student_inflation(2) == math.inf
+
+
+def test_the_sample_rate_is_measured_through_lost_samples():
+    """Half of the first 16 intervals of a run two or more periods long (20 % loss does that 1 run
+    in 140): the rate is still 200 Hz, not the 100 Hz of the plain median, which made every rest of
+    such a run a string of short ones."""
+    t, w, f, _, _ = rest(6, 40.0)
+    keep = np.ones(t.shape[0], bool)
+    keep[1:33:4] = False  # intervals of 3 periods and of 1, 8 of each
+    keep[2:33:4] = False
+    p = Pipeline(settings())
+    p.feed(ImuBatch(t[keep][:400], w[keep][:400], f[keep][:400], message="HIGHRES_IMU"))
+    assert p.rate_hz == pytest.approx(RATE_HZ, rel=1e-9)
