@@ -105,9 +105,10 @@ def own_sigmas(fix, truth) -> float:
     return max(worst, math.sqrt(float(d @ np.linalg.solve(cov, d))))
 
 
-@pytest.mark.parametrize("seed", [1, 2, 7])
+@pytest.mark.parametrize("seed", [1, 2, 6, 7])
 def test_every_interim_fix_on_a_lossy_link_lies_within_4_of_its_sigmas(seed):
-    """The first fixes of a rest (from 30 s on, every 2 s) through 5 % and 20 % random loss."""
+    """The first fixes of a rest (from 30 s on, every 2 s) through 5 % and 20 % random loss. (Seed 6
+    at 20 %: the run rate came out 100 Hz, and the rest broke into a dozen without a fix.)"""
     t, w, f, truth, mast = rest(seed, 50.0)
     for fraction in (0.05, 0.20):
         events = replay(settings([mast], 2.0), t, w, f, kept(t.shape[0], "random", fraction, 100 + seed))
@@ -129,20 +130,32 @@ def test_a_quiet_rest_through_bursty_loss_stays_one_rest():
         assert rests[0].used_end_t_s - rests[0].used_start_t_s > 295.0
 
 
-def test_random_losses_under_vibration_do_not_move_the_fix_on_average():
-    """Ten independent 10 % losses of one vibrating rest: their mean latitude and heading within
-    0.3 of the intact fix's sigmas (one loss moves them by about sqrt(0.1 / 0.9) = 0.33 of them)."""
+def shifts(kind: str, fraction: float, masks: range) -> np.ndarray:
+    """(latitude, heading) of the lossy fixes of one vibrating 150 s rest minus the intact fix's,
+    in the intact fix's sigmas, one row per loss pattern; each lossy rest spans the intact one."""
     t, w, f, _, _ = rest(5, 150.0)
     st = settings()
     ref = main_fix(replay(st, t, w, f, np.ones(t.shape[0], bool)))
-    d_lat, d_heading = [], []
-    for k in range(10):
-        fix = main_fix(replay(st, t, w, f, kept(t.shape[0], "random", 0.10, 500 + k)))
+    rows = []
+    for k in masks:
+        fix = main_fix(replay(st, t, w, f, kept(t.shape[0], kind, fraction, k)))
         assert abs(fix.t_end_s - fix.t_start_s - (ref.t_end_s - ref.t_start_s)) < 1.0
-        d_lat.append((fix.lat_deg - ref.lat_deg) / ref.sigma_lat_deg)
         turn_deg = (fix.heading_deg - ref.heading_deg + 180.0) % 360.0 - 180.0
-        d_heading.append(turn_deg / ref.sigma_heading_deg)
-    assert abs(np.mean(d_lat)) <= 0.3 and abs(np.mean(d_heading)) <= 0.3, (d_lat, d_heading)
+        rows.append(((fix.lat_deg - ref.lat_deg) / ref.sigma_lat_deg, turn_deg / ref.sigma_heading_deg))
+    return np.asarray(rows)
+
+
+def test_random_losses_under_vibration_do_not_move_the_fix_on_average():
+    """Ten independent 10 % losses of one vibrating rest: their mean latitude and heading within
+    0.3 of the intact fix's sigmas (one loss moves them by about sqrt(0.1 / 0.9) = 0.33 of them)."""
+    d = shifts("random", 0.10, range(500, 510))
+    assert np.all(np.abs(d.mean(axis=0)) <= 0.3), d
+
+
+def test_two_percent_lost_at_random_keeps_the_intact_fix():
+    """sqrt(0.02 / 0.98) = 0.14 of a sigma is what 2 % of the data are worth: within 0.5."""
+    d = shifts("random", 0.02, range(520, 524))
+    assert np.all(np.abs(d) <= 0.5), d
 
 
 def test_a_long_run_of_fills_has_the_level_error_of_the_samples_it_replaces():
