@@ -31,8 +31,13 @@ import numpy as np
 AR_ORDER = 12  # p: up to 5 sinusoids (engine fundamental and harmonics) plus the constant
 FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
 CLUSTER_MAX = 128  # samples held at most before a cluster of gaps is filled with what there is
-FIT_S = 2.0  # the model is fitted on this much of the stream before the gap
-REFIT_S = 1.0  # and fitted again when it is older than this
+# The model is fitted on FIT_S of the stream before the gap, and again when older than REFIT_S.
+# At 2 s and 1 s, the first fills of a rest came from a model fitted on the braking before it:
+# errors of 4 times a navigation gyro's noise in the first used second (1.3 with these), and a
+# heading 1.0 of its sigma off at the first fix of a 5 % lossy rest (0.8 with these). The shorter
+# fit costs 1.5 % of fill accuracy in a steady vibration and tracks a wandering one better.
+FIT_S = 1.0
+REFIT_S = 0.25
 # A run of k lost samples is filled with k real ones (up to LEVEL_MAX) on each side of it: the
 # level of the fills (the model's constant, solved with them) is then known from as many samples
 # as were lost. With AR_ORDER on each side only, 48 fills of a quiet gyro shared one level error

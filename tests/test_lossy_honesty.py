@@ -153,9 +153,11 @@ def test_random_losses_under_vibration_do_not_move_the_fix_on_average():
 
 
 def test_two_percent_lost_at_random_keeps_the_intact_fix():
-    """sqrt(0.02 / 0.98) = 0.14 of a sigma is what 2 % of the data are worth: within 0.5."""
-    d = shifts("random", 0.02, range(520, 524))
-    assert np.all(np.abs(d) <= 0.5), d
+    """sqrt(0.02 / 0.98) = 0.14 of a sigma is what 2 % of the data are worth; the fills' own
+    errors (about 1.3-1.6 of a sample's noise under these tones) double it. Twelve loss patterns:
+    rms shift within 0.35 of the intact fix's sigma, none beyond 0.75 (0.57 the largest seen)."""
+    d = shifts("random", 0.02, range(520, 532))
+    assert np.all(np.sqrt((d**2).mean(axis=0)) <= 0.35) and np.all(np.abs(d) <= 0.75), d
 
 
 def test_a_long_run_of_fills_has_the_level_error_of_the_samples_it_replaces():
