@@ -770,8 +770,9 @@ class Pipeline:
             ts = self._pre.times()
             d = np.diff(ts)
             # intervals of one period: lost samples make longer ones (multiples), and at 20 % loss
-            # 8 of 16 intervals are longer 1 run in 140: the plain median then made 200 Hz 100 Hz
-            period = sorted_median(d[d <= 1.5 * np.min(d[d > 0.0], initial=np.inf)])
+            # 8 of 16 intervals are longer 1 run in 140: the plain median then made 200 Hz 100 Hz.
+            # Those within 1.5x the lower quartile (3 odd short intervals do not move it)
+            period = sorted_median(d[d <= 1.5 * np.sort(d)[d.shape[0] // 4]])
             gaps = np.nonzero(d > self.settings.estimate.max_gap_periods * period)[0]
             if gaps.size:
                 g = int(gaps[-1]) + 1

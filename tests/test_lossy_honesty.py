@@ -205,3 +205,8 @@ def test_the_sample_rate_is_measured_through_lost_samples():
     p = Pipeline(settings())
     p.feed(ImuBatch(t[keep][:400], w[keep][:400], f[keep][:400], message="HIGHRES_IMU"))
     assert p.rate_hz == pytest.approx(RATE_HZ, rel=1e-9)
+    jittered = t.copy()
+    jittered[[3, 9]] -= 0.4 / RATE_HZ  # two stamps early: intervals of 0.6 and 1.4 periods
+    p = Pipeline(settings())
+    p.feed(ImuBatch(jittered[:400], w[:400], f[:400], message="HIGHRES_IMU"))
+    assert p.rate_hz == pytest.approx(RATE_HZ, rel=1e-9)
