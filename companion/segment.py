@@ -310,8 +310,12 @@ class PiecewiseStats:
 
     Joined: the mean weighted by each piece's sum of taper weights W_p. The pieces are one
     sensor in one vibration environment: one per-sample long-run covariance S_eff serves them
-    all, taken from the piece that measured it best (the most block means; module docstring), and
-    the joined mean has cov = S_eff sum_p w2_p / W^2. (Each piece's own estimate would not do: a
+    all, pooled from the block scatters of every piece with batch means (each by its K_p - 1
+    degrees of freedom; with Student's factor for their sum: module docstring), or when at most
+    one has them, taken from the piece with the most block means; the joined mean has
+    cov = S_eff sum_p w2_p / W^2. (One piece's scatter alone had that piece's few degrees of
+    freedom: through 5 % bursty loss, half the lossy fixes of a rest had a smaller sigma than the
+    intact one.) (Each piece's own estimate would not do: a
     short piece falls back to the per-sample variance, vibration included, and 60 short pieces
     made a 3.5 km fix look like 420 km.)
     """
@@ -351,18 +355,31 @@ class PiecewiseStats:
         parts = [q for q in parts if q.weight_sum > 0] or parts[-1:]  # all taper: nothing to add
         if len(parts) == 1:
             return parts[0]
-        noise = max(parts, key=lambda q: (np.isfinite(q.cov_omega_rad2_s2).all(), q.blocks, q.weight_sum))
         weights = np.array([q.weight_sum for q in parts])
         total = float(weights.sum())
         share = weights / total
         omega = sum(a * q.omega_b_rad_s for a, q in zip(share, parts, strict=True))
         f = sum(a * q.f_b_m_s2 for a, q in zip(share, parts, strict=True))
         factor = sum(q.variance_factor * q.weight_sum**2 for q in parts) / total**2
-        scale = factor / noise.variance_factor  # S_eff = cov / variance_factor of that piece
+        noise = max(parts, key=lambda q: (np.isfinite(q.cov_omega_rad2_s2).all(), q.blocks, q.weight_sum))
+        pooled = [q for q in parts if q.blocks and np.isfinite(q.cov_omega_rad2_s2).all()
+                  and np.isfinite(q.cov_f_m2_s4).all()]
+        if len(pooled) > 1:  # every piece's block scatter, each by its degrees of freedom
+            dof = [q.blocks - 1 for q in pooled]
+            nu = sum(dof)
+            # S_eff of a piece: its cov / (variance_factor x its own Student factor)
+            c = [d / (q.variance_factor * student_inflation(d) * nu)
+                 for d, q in zip(dof, pooled, strict=True)]
+            s_w = sum(a * q.cov_omega_rad2_s2 for a, q in zip(c, pooled, strict=True))
+            s_f = sum(a * q.cov_f_m2_s4 for a, q in zip(c, pooled, strict=True))
+            scale, blocks = factor * student_inflation(nu), nu + 1
+        else:  # S_eff = cov / variance_factor of that piece
+            s_w, s_f, blocks = noise.cov_omega_rad2_s2, noise.cov_f_m2_s4, noise.blocks
+            scale = factor / noise.variance_factor
         return SegmentSummary(
-            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=noise.cov_omega_rad2_s2 * scale,
-            cov_f_m2_s4=noise.cov_f_m2_s4 * scale, t_start_s=parts[0].t_start_s,
-            t_end_s=parts[-1].t_end_s, samples=sum(q.samples for q in parts), blocks=noise.blocks,
+            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=s_w * scale,
+            cov_f_m2_s4=s_f * scale, t_start_s=parts[0].t_start_s,
+            t_end_s=parts[-1].t_end_s, samples=sum(q.samples for q in parts), blocks=blocks,
             block_s=noise.block_s, noise_model=f"{noise.noise_model} ({len(parts)} pieces)",
             variance_factor=factor, weight_sum=total)
 

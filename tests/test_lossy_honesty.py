@@ -19,7 +19,7 @@ from geographiclib.geodesic import Geodesic
 from companion.gapfill import GapFiller
 from companion.nav import Landmark
 from companion.pipeline import FixUpdate, ImuBatch, Pipeline, SegmentEnded
-from companion.segment import SegmentStats, student_inflation
+from companion.segment import PiecewiseStats, SegmentStats, student_inflation
 from companion.settings import EstimateSettings, PipelineSettings
 from sitl_replay.degrade import GilbertElliott
 from sitl_replay.grades import grade
@@ -210,3 +210,24 @@ def test_the_sample_rate_is_measured_through_lost_samples():
     p = Pipeline(settings())
     p.feed(ImuBatch(jittered[:400], w[:400], f[:400], message="HIGHRES_IMU"))
     assert p.rate_hz == pytest.approx(RATE_HZ, rel=1e-9)
+
+
+def test_a_rest_in_pieces_pools_the_noise_of_all_of_them():
+    """White noise in three pieces of 40 s (about 19 block means each): the sigma of the joined
+    mean comes from all 54 degrees of freedom, not from one piece's 18: the error in its own sigma
+    has unit variance and the reported variance scatters as sqrt(2 / 54) = 0.19, not 0.33."""
+    z2, var = [], []
+    for seed in range(200):
+        x = np.random.default_rng(seed).standard_normal((12000, 6))
+        t = np.arange(12000) * 0.01
+        joined = PiecewiseStats(lambda: SegmentStats(100, 200, sample_period_s=0.01))
+        for a in (0, 4000, 8000):
+            joined.add(t[a:a + 4000], x[a:a + 4000, :3], x[a:a + 4000, 3:])
+            joined.split()
+        s = joined.summary()
+        v = np.concatenate([np.diag(s.cov_omega_rad2_s2), np.diag(s.cov_f_m2_s4)])
+        z2.append(np.concatenate([s.omega_b_rad_s, s.f_b_m_s2]) ** 2 / v)
+        var.append(v)
+    assert float(np.mean(z2)) == pytest.approx(1.0, abs=0.12)
+    spread = np.std(np.asarray(var), axis=0) / np.mean(np.asarray(var), axis=0)
+    assert np.all(spread < 0.25), spread
