@@ -18,8 +18,9 @@ model exists, lost samples get straight lines.
 
 State (:class:`GapFiller`): the last samples out (real and filled, for the model and as the
 context before a gap), the model and how many samples ago it was fitted, and the open cluster
-(the samples after a gap, held until AR_ORDER consecutive ones arrived, so that the fill sees
-both sides). :meth:`GapFiller.push` is the reference; :meth:`GapFiller.feed` passes gap-free
+(the samples after a gap, held until as many consecutive ones arrived as were lost, at least
+AR_ORDER and at most LEVEL_MAX, so that the fill sees both sides and its level is known from as
+many samples as it replaces). :meth:`GapFiller.push` is the reference; :meth:`GapFiller.feed` passes gap-free
 stretches through at once and gives the same output for any batch split.
 """
 
@@ -30,8 +31,20 @@ import numpy as np
 AR_ORDER = 12  # p: up to 5 sinusoids (engine fundamental and harmonics) plus the constant
 FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
 CLUSTER_MAX = 128  # samples held at most before a cluster of gaps is filled with what there is
-FIT_S = 2.0  # the model is fitted on this much of the stream before the gap
-REFIT_S = 1.0  # and fitted again when it is older than this
+# The model is fitted on FIT_S of the stream before the gap, and again when older than REFIT_S.
+# At 2 s and 1 s, the first fills of a rest came from a model fitted on the braking before it:
+# errors of 4 times a navigation gyro's noise in the first used second (1.3 with these), and a
+# heading 1.0 of its sigma off at the first fix of a 5 % lossy rest (0.8 with these). The shorter
+# fit costs 1.5 % of fill accuracy in a steady vibration and tracks a wandering one better.
+FIT_S = 1.0
+REFIT_S = 0.25
+# A run of k lost samples is filled with k real ones (up to LEVEL_MAX) on each side of it: the
+# level of the fills (the model's constant, solved with them) is then known from as many samples
+# as were lost. With AR_ORDER on each side only, 48 fills of a quiet gyro shared one level error
+# of about a sample's noise: the low-passed stream stood 4 of its sigmas off and the detector saw
+# motion (a 5 % bursty loss split a quiet rest), and in the means 48 fills counted as one sample
+# repeated 48 times.
+LEVEL_MAX = 64
 KEPT_ROWS = 64  # live rows gathered before they go into the history at once
 
 
@@ -132,6 +145,7 @@ class GapFiller:
         self.pending_x: list[np.ndarray] = []
         self.pending_real: list[bool] = []
         self.real_run = 0  # consecutive real samples at the end of the open cluster
+        self.need_after = order  # real samples after the newest lost run before the cluster closes
         self.pending_linear = False  # the open cluster began before there was a model
         self.filled = 0  # samples filled
         self.unfilled_gaps = 0  # runs of lost samples longer than fill_max
@@ -189,6 +203,7 @@ class GapFiller:
             self.pending_x.extend([np.full(6, np.nan)] * k)
             self.pending_real.extend([False] * k)
             self.real_run = 0
+            self.need_after = max(self.need_after, self.order, min(k, LEVEL_MAX))
         self.t_last = t_s
         if not self.pending_t:
             self._emit(out, [t_s], x[None], [True])
@@ -197,7 +212,7 @@ class GapFiller:
         self.pending_x.append(x)
         self.pending_real.append(True)
         self.real_run += 1
-        if self.real_run >= self.order or len(self.pending_t) >= CLUSTER_MAX:
+        if self.real_run >= self.need_after or len(self.pending_t) >= CLUSTER_MAX:
             self._close(out)
         return out, None
 
@@ -212,7 +227,7 @@ class GapFiller:
             return
         xs = np.array(self.pending_x)
         real = np.array(self.pending_real)
-        ctx = self.history[-self.order:]
+        ctx = self.history[-max(self.order, min(self.need_after, self.context)):]  # not across a cut
         t = np.array(self.pending_t)
         with np.errstate(all="ignore"):  # readings beyond any sensor's range may overflow
             if self.pending_linear:  # no model yet: straight lines between the neighbours
@@ -228,6 +243,7 @@ class GapFiller:
         self.filled += int(np.count_nonzero(~real))
         t = self.pending_t
         self.pending_t, self.pending_x, self.pending_real, self.real_run = [], [], [], 0
+        self.need_after = self.order
         self._emit(out, t, xs, real.tolist())
 
     def _can_fill(self) -> bool:

@@ -18,7 +18,9 @@ the plain means of blocks of g H samples would, for white and for correlated noi
 white noise of per-sample covariance S a block mean has covariance S sum(u^2) / sum(u)^2 with
 sum(u) = g H and sum(u^2) = (g - 1/4) H; the scatter C of K block means therefore gives the
 white-equivalent (long-run) covariance S_eff = C sum(u)^2 / sum(u^2), and the Tukey mean of the
-segment has cov = S_eff sum(w^2) / sum(w)^2. Neighbouring blocks share one half-ramp (correlation
+segment has cov = S_eff sum(w^2) / sum(w)^2, times nu / (nu - 2) for the nu = K - 1 degrees of
+freedom of the scatter (:func:`student_inflation`: the error in units of its own sigma then has
+unit variance, however few blocks there are). Neighbouring blocks share one half-ramp (correlation
 1/(8 g - 2) for white noise), which biases the scatter low by about 2 rho / K: negligible.
 Assumption: the noise is stationary over the segment with correlation times below a block;
 error slower than that (bias drift over the whole segment) is indistinguishable from a constant
@@ -70,6 +72,19 @@ class SegmentSummary(NamedTuple):
     @property
     def duration_s(self) -> float:
         return self.t_end_s - self.t_start_s
+
+
+def student_inflation(dof: int) -> float:
+    """nu / (nu - 2): the variance of Student's t with nu degrees of freedom (inf for nu <= 2).
+
+    A covariance estimated from K block means has nu = K - 1 degrees of freedom, so an error in
+    units of its own estimated sigma is t-distributed, not normal (Student 1908; e.g. Flyvbjerg &
+    Petersen 1989 on the error of a batch-means error). Scaling the estimate by nu / (nu - 2)
+    gives that standardised error unit variance. The tails stay t's: with 15 blocks (the first
+    fix of a rest, 30 s of 2 s hops) an error beyond 4 of its sigmas is 1 in 760 with the plain
+    estimate, 1 in 1400 scaled (a normal error: 1 in 16000). The factor is 1.4 with 8 blocks,
+    1.07 to 1.03 with the 32 to 64 of a long rest."""
+    return dof / (dof - 2.0) if dof > 2 else math.inf
 
 
 def _hops(x: np.ndarray, nb: int, b: int) -> np.ndarray:
@@ -262,7 +277,7 @@ class SegmentStats:
             g, h = self._group, self.block_len
             u1 = g * self._hump_sum  # block weights: sum u and sum u^2 (module docstring)
             u2 = (g - 1) * h + 2.0 * self._ramp_sq
-            cov = scatter * (u1 * u1 / u2) * factor
+            cov = scatter * (u1 * u1 / u2) * factor * student_inflation(nblk - 1)
             model, blocks = "batch means", nblk
             block_s = g * h * self.sample_period_s
         else:
@@ -295,8 +310,12 @@ class PiecewiseStats:
 
     Joined: the mean weighted by each piece's sum of taper weights W_p. The pieces are one
     sensor in one vibration environment: one per-sample long-run covariance S_eff serves them
-    all, taken from the piece that measured it best (the most block means; module docstring), and
-    the joined mean has cov = S_eff sum_p w2_p / W^2. (Each piece's own estimate would not do: a
+    all, pooled from the block scatters of every piece with batch means (each by its K_p - 1
+    degrees of freedom; with Student's factor for their sum: module docstring), or when at most
+    one has them, taken from the piece with the most block means; the joined mean has
+    cov = S_eff sum_p w2_p / W^2. (One piece's scatter alone had that piece's few degrees of
+    freedom: through 5 % bursty loss, half the lossy fixes of a rest had a smaller sigma than the
+    intact one.) (Each piece's own estimate would not do: a
     short piece falls back to the per-sample variance, vibration included, and 60 short pieces
     made a 3.5 km fix look like 420 km.)
     """
@@ -336,18 +355,31 @@ class PiecewiseStats:
         parts = [q for q in parts if q.weight_sum > 0] or parts[-1:]  # all taper: nothing to add
         if len(parts) == 1:
             return parts[0]
-        noise = max(parts, key=lambda q: (np.isfinite(q.cov_omega_rad2_s2).all(), q.blocks, q.weight_sum))
         weights = np.array([q.weight_sum for q in parts])
         total = float(weights.sum())
         share = weights / total
         omega = sum(a * q.omega_b_rad_s for a, q in zip(share, parts, strict=True))
         f = sum(a * q.f_b_m_s2 for a, q in zip(share, parts, strict=True))
         factor = sum(q.variance_factor * q.weight_sum**2 for q in parts) / total**2
-        scale = factor / noise.variance_factor  # S_eff = cov / variance_factor of that piece
+        noise = max(parts, key=lambda q: (np.isfinite(q.cov_omega_rad2_s2).all(), q.blocks, q.weight_sum))
+        pooled = [q for q in parts if q.blocks and np.isfinite(q.cov_omega_rad2_s2).all()
+                  and np.isfinite(q.cov_f_m2_s4).all()]
+        if len(pooled) > 1:  # every piece's block scatter, each by its degrees of freedom
+            dof = [q.blocks - 1 for q in pooled]
+            nu = sum(dof)
+            # S_eff of a piece: its cov / (variance_factor x its own Student factor)
+            c = [d / (q.variance_factor * student_inflation(d) * nu)
+                 for d, q in zip(dof, pooled, strict=True)]
+            s_w = sum(a * q.cov_omega_rad2_s2 for a, q in zip(c, pooled, strict=True))
+            s_f = sum(a * q.cov_f_m2_s4 for a, q in zip(c, pooled, strict=True))
+            scale, blocks = factor * student_inflation(nu), nu + 1
+        else:  # S_eff = cov / variance_factor of that piece
+            s_w, s_f, blocks = noise.cov_omega_rad2_s2, noise.cov_f_m2_s4, noise.blocks
+            scale = factor / noise.variance_factor
         return SegmentSummary(
-            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=noise.cov_omega_rad2_s2 * scale,
-            cov_f_m2_s4=noise.cov_f_m2_s4 * scale, t_start_s=parts[0].t_start_s,
-            t_end_s=parts[-1].t_end_s, samples=sum(q.samples for q in parts), blocks=noise.blocks,
+            omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=s_w * scale,
+            cov_f_m2_s4=s_f * scale, t_start_s=parts[0].t_start_s,
+            t_end_s=parts[-1].t_end_s, samples=sum(q.samples for q in parts), blocks=blocks,
             block_s=noise.block_s, noise_model=f"{noise.noise_model} ({len(parts)} pieces)",
             variance_factor=factor, weight_sum=total)
 
