@@ -2,7 +2,7 @@
 real pipeline (detector, segment statistics, estimator) against the Cramer-Rao bounds, and of
 how often the truth lies within the reported 1 and 2 sigma.
 
-Bounds (NAVIGATION.md, "Lower bounds"; white gyro noise of angle random walk N, rad/sqrt(s),
+Bounds (docs/physics.md, "Lower bounds"; white gyro noise of angle random walk N, rad/sqrt(s),
 averaged over T seconds): sigma_lat >= N / (Omega sqrt(T)), sigma_heading >= N / (Omega cos(lat)
 sqrt(T)). T is each fix's own span (t_end - t_start: the rest less the detector's edge trims).
 

@@ -1,5 +1,5 @@
 """What each autopilot's own processing does to the Earth rate in its gyro stream, and the
-parameters that say so (MAVLINK.md, "IMU messages" and "Observed on a real PX4"). Pure rules.
+parameters that say so (docs/autopilots.md, "IMU messages" and "Measured on real SITLs"). Pure rules.
 
 * ArduPilot: the boot gyro calibration (INS_GYR_CAL = 1) subtracts the mean gyro at boot, the
   Earth rate with it; its offsets (INS_GYROFFS_*) can be added back (companion.imu does).
@@ -49,7 +49,7 @@ def offset_param_names(imu_index: int) -> tuple[str, str, str]:
     return (stem + "X", stem + "Y", stem + "Z")
 
 
-# ArduPilot's INS_GYR_CAL and the offsets of IMU0..2 (MAVLINK.md, IMU messages).
+# ArduPilot's INS_GYR_CAL and the offsets of IMU0..2 (docs/autopilots.md, IMU messages).
 ARDUPILOT_GYRO_PARAMS = ("INS_GYR_CAL", *offset_param_names(0), *offset_param_names(1),
                          *offset_param_names(2))
 

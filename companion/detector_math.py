@@ -23,7 +23,7 @@ _GYRO_SCALE = 2.0**32
 _ACCEL_SCALE = 2.0**30
 MAX_HALF_WINDOW = 2048
 MAX_BLOCK_LEN = 2048  # keeps the exact block moments within int64 (see block_moments)
-INT16_SATURATION_LSB = 32766.5  # |x| >= 32767 LSB: the int16 field is clipped (MAVLINK.md)
+INT16_SATURATION_LSB = 32766.5  # |x| >= 32767 LSB: the int16 field is clipped (docs/autopilots.md)
 _QUANTA = (GYRO_QUANTUM_RAD_S,) * 3 + (ACCEL_QUANTUM_M_S2,) * 3
 _EXACT_LIMIT = 2**52  # |y| below this: the vectorised block moments are exact (_round_div)
 _POW2 = np.left_shift(1, np.arange(63, dtype=np.int64))  # 2^0 .. 2^62, for bit lengths

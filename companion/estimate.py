@@ -28,9 +28,9 @@ from companion.nav.solution import FixSolution, horizontal_metres
 from companion.segment import SegmentSummary
 from companion.settings import PipelineSettings
 
-# Fail safe when the datasheet values are not configured (DESIGN.md): assume consumer MEMS.
+# Fail safe when the datasheet values are not configured (README, Configuration): assume consumer MEMS.
 UNKNOWN_GYRO_BIAS_DEG_H = 180.0  # 0.05 deg/s in-run after boot calibration: 12x the Earth rate
-UNKNOWN_ACCEL_BIAS_MG = 50.0  # top of the consumer range (NAVIGATION.md grade table)
+UNKNOWN_ACCEL_BIAS_MG = 50.0  # top of the consumer range (docs/physics.md grade table)
 UNKNOWN_SCALE_PPM = 10000.0  # consumer MEMS scale-factor error (1 %), gyro and accelerometer
 # Gyro error / Earth rate above which heading is worse than ~6 deg even at the equator.
 NO_NORTH_RATIO = 0.1
@@ -108,7 +108,7 @@ def sensor_verdict(settings: PipelineSettings, stream: StreamFacts) -> str:
     ratio = err / EARTH_RATE_RAD_S
     if ratio >= NO_NORTH_RATIO:
         return "cannot find north"
-    # latitude error ~ b / Omega rad (NAVIGATION.md "Latitude"), in metres on the Earth
+    # latitude error ~ b / Omega rad (docs/physics.md "Error models"), in metres on the Earth
     if WGS84_A_M * ratio <= settings.max_sigma_m:
         return "navigation grade: latitude and heading"
     return "tactical: heading only"

@@ -1,7 +1,8 @@
 """The fix record: what one stationary segment tells about where the vehicle is.
 
-Its JSON form is the contract of DESIGN.md (degrees, metres, seconds on the IMU clock); the same
-object goes to stdout in replay, to the autopilot in the live service and onto Zenoh.
+Its JSON form is the contract of the README, "The fix (JSON)" (degrees, metres, seconds on the IMU
+clock); the same object goes to stdout in replay, to the autopilot in the live service and onto
+Zenoh.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ One stream per (message, system, component, IMU id): streams are never mixed. Ea
 is put in order by companion.clock (reorder window, repeats, wild stamps, wraps, reboots, all
 counted). What the autopilot did to the gyro is read from PARAM_VALUE (companion.autopilot):
 ArduPilot's boot gyro calibration is undone when its offsets are known; PX4's EKF2 bias
-subtraction cannot be, and is said (MAVLINK.md).
+subtraction cannot be, and is said (docs/autopilots.md).
 """
 
 from __future__ import annotations
@@ -324,7 +324,7 @@ class ImuIngest:
 
     def _emit(self, stream, epochs, t_s, w, f) -> list[tuple[StreamKey, int, ImuBatch]]:
         if stream.offsets_rad_s is not None:
-            w = w + stream.offsets_rad_s  # ArduPilot subtracted them: add back (MAVLINK.md)
+            w = w + stream.offsets_rad_s  # ArduPilot subtracted them: add back (docs/autopilots.md)
         stream.samples += t_s.shape[0]
         lsb_w, lsb_f = (0.0, 0.0) if stream.key.message == "HIGHRES_IMU" else (1e-3, MILLI_G_M_S2)
         out = []

@@ -403,7 +403,7 @@ def sample_config_toml(
     sigma_bearing_deg: float,
     command: str,
 ) -> str:
-    """Companion config (DESIGN.md schema) for a simulated log, with one landmark.
+    """Companion config (the schema of configs/default.toml) for a simulated log, with one landmark.
 
     The landmark sits landmark_distance_m along the WGS84 geodesic at landmark_azimuth_deg
     (geographiclib Geodesic.WGS84.Direct); its bearing_deg is that azimuth minus the true

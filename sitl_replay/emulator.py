@@ -1,11 +1,11 @@
 """An autopilot for tests: replays a tlog's frames over a real MAVLink link, paced by their
-stamps, and answers origin/home/stream commands as a real ArduCopter does (MAVLINK.md), or, with
+stamps, and answers origin/home/stream commands as a real ArduCopter does (docs/autopilots.md), or, with
 `--autopilot px4`, as a real PX4 does.
 
 `sitl-replay stream X.tlog --url udpout:127.0.0.1:14550 --speed 5 --record out.jsonl` (main()).
 `sitl-replay stream X.tlog --url udpin:0.0.0.0:14540 --autopilot px4 --ekf2-imu-ctrl 6`
 
-The PX4 personality (MAVLINK.md "Observed on a real PX4", PX4-Autopilot sources named where used):
+The PX4 personality (docs/autopilots.md "Measured on real SITLs", PX4-Autopilot sources named where used):
 HEARTBEAT autopilot MAV_AUTOPILOT_PX4; COMMAND_INT only in MAV_FRAME_GLOBAL_INT (else result 9);
 MAV_CMD_DO_SET_GLOBAL_ORIGIN unsupported, SET_GPS_GLOBAL_ORIGIN echoed each time (EKF2 moves its
 origin), GPS_GLOBAL_ORIGIN streamed at 0.1 Hz once set; DO_SET_HOME without an origin; EKF2's
@@ -83,14 +83,14 @@ NON_VEHICLE_TYPES = frozenset(
 # ArduPilot refuses a home farther than this from the EKF origin (AP_AHRS::set_home ->
 # far_from_EKF_origin, 50 km in ArduPilot's source; inferred, not measured here).
 HOME_MAX_FROM_ORIGIN_M = 50_000.0
-# "Dead-reckoning" starts this long after the last GPS_INPUT (MAVLINK.md: 43003 is taken "a few
+# "Dead-reckoning" starts this long after the last GPS_INPUT (docs/autopilots.md: 43003 is taken "a few
 # seconds after a GPS stream stopped").
 DEAD_RECKONING_AFTER_S = 3.0
-# GPS_GLOBAL_ORIGIN follows SET_GPS_GLOBAL_ORIGIN "within about 10 ms" (MAVLINK.md, observed).
+# GPS_GLOBAL_ORIGIN follows SET_GPS_GLOBAL_ORIGIN "within about 10 ms" (docs/autopilots.md, observed).
 ORIGIN_REPLY_DELAY_S = 0.01
 
 AUTOPILOTS = ("ardupilot", "px4")
-# PX4 streams GPS_GLOBAL_ORIGIN at 0.1 Hz once an origin exists (MAVLINK.md).
+# PX4 streams GPS_GLOBAL_ORIGIN at 0.1 Hz once an origin exists (docs/autopilots.md).
 PX4_ORIGIN_STREAM_PERIOD_S = 10.0
 MAVLINK_MSG_ID_GPS_RAW_INT = 24
 GPS_FIX_TYPE_OFFSET = 28  # GPS_RAW_INT payload: time_usec Q, lat/lon/alt i, eph/epv/vel/cog H, fix_type
@@ -358,7 +358,7 @@ class AutopilotEmulator:
         if self.s.signing_key_hex is not None:
             conn.setup_signing(signing_key(self.s.signing_key_hex, "--signing-key"), sign_outgoing=True)
         self._conn, self._mav = conn, mav
-        # Each PX4 UDP link locks onto the first peer that talks to it (MAVLINK.md).
+        # Each PX4 UDP link locks onto the first peer that talks to it (docs/autopilots.md).
         self._lock_peer = self.px4 and isinstance(conn, mavutil.mavudp) and conn.udp_server
 
     def _send(self, msg: Any) -> None:
@@ -517,7 +517,7 @@ class AutopilotEmulator:
             elif not self._valid_e7(lat_e7, lon_e7):
                 self._ack(msg, cmd, R.MAV_RESULT_DENIED)
             elif self.origin is not None:
-                self._ack(msg, cmd, R.MAV_RESULT_FAILED)  # once per boot (MAVLINK.md, observed)
+                self._ack(msg, cmd, R.MAV_RESULT_FAILED)  # once per boot (docs/autopilots.md, observed)
             else:
                 self._ack(msg, cmd, R.MAV_RESULT_ACCEPTED)
                 self._set_origin(int(lat_e7), int(lon_e7), round(alt * 1000))
@@ -561,7 +561,7 @@ class AutopilotEmulator:
         R = mavlink2
         cmd = msg.command
         if is_int and msg.frame != R.MAV_FRAME_GLOBAL_INT:
-            # PX4 takes COMMAND_INT only in MAV_FRAME_GLOBAL_INT (MAVLINK.md, observed; PX4-Autopilot
+            # PX4 takes COMMAND_INT only in MAV_FRAME_GLOBAL_INT (docs/autopilots.md, observed; PX4-Autopilot
             # PR #26408 "mavlink: COMMAND_INT - reject invalid frame", mavlink_receiver.cpp).
             self._ack(msg, cmd, MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME)
             return
@@ -570,11 +570,11 @@ class AutopilotEmulator:
         else:
             lat_deg, lon_deg, alt = float(msg.param5), float(msg.param6), float(msg.param7)
         if cmd in (R.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_CMD_REQUEST_MESSAGE):
-            self._command_streams(msg, cmd)  # as the ArduPilot personality (MAVLINK.md, observed)
+            self._command_streams(msg, cmd)  # as the ArduPilot personality (docs/autopilots.md, observed)
         elif cmd == R.MAV_CMD_DO_SET_HOME:
             # Commander.cpp VEHICLE_CMD_DO_SET_HOME: "use current" needs a global position (none
             # here: TEMPORARILY_REJECTED); a given one must be finite (else DENIED). No origin
-            # needed (MAVLINK.md, observed: ACCEPTED, HOME_POSITION follows).
+            # needed (docs/autopilots.md, observed: ACCEPTED, HOME_POSITION follows).
             if msg.param1 > 0.5:
                 self._ack(msg, cmd, R.MAV_RESULT_TEMPORARILY_REJECTED)
             elif not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt)) or not (
@@ -601,7 +601,7 @@ class AutopilotEmulator:
             else:
                 self._ack(msg, cmd, R.MAV_RESULT_ACCEPTED)
         else:
-            # MAV_CMD_DO_SET_GLOBAL_ORIGIN included: "command 611 unsupported" (MAVLINK.md, observed).
+            # MAV_CMD_DO_SET_GLOBAL_ORIGIN included: "command 611 unsupported" (docs/autopilots.md, observed).
             self._ack(msg, cmd, R.MAV_RESULT_UNSUPPORTED)
 
     def _param_value_message(self) -> Any:
@@ -621,7 +621,7 @@ class AutopilotEmulator:
         """PARAM_REQUEST_READ / _LIST / PARAM_SET for PX4's one emulated parameter."""
         if kind == "PARAM_REQUEST_READ":
             # By index when param_index >= 0, else by name; anything unknown gets no answer (PX4's
-            # console complains, the link stays silent: MAVLINK.md).
+            # console complains, the link stays silent: docs/autopilots.md).
             known = msg.param_index == 0 if msg.param_index >= 0 else msg.param_id == EKF2_IMU_CTRL
             if not known:
                 return
@@ -651,12 +651,12 @@ class AutopilotEmulator:
         elif kind == "SET_GPS_GLOBAL_ORIGIN" and self._for_me(msg.target_system, None):
             if self.px4:
                 # No COMMAND_ACK; EKF2 takes every valid origin, moving it (Ekf::setEkfGlobalOrigin
-                # checks the lat/lon range), and GPS_GLOBAL_ORIGIN is echoed at once (MAVLINK.md).
+                # checks the lat/lon range), and GPS_GLOBAL_ORIGIN is echoed at once (docs/autopilots.md).
                 if abs(msg.latitude) <= 90e7 and abs(msg.longitude) <= 180e7:
                     self.origin = (int(msg.latitude), int(msg.longitude), int(msg.altitude))
                     self._later(ORIGIN_REPLY_DELAY_S, self._origin_message())
                     self._next_origin_s = time.monotonic() + PX4_ORIGIN_STREAM_PERIOD_S
-            # No COMMAND_ACK ever; invalid or repeated ones are dropped silently (MAVLINK.md).
+            # No COMMAND_ACK ever; invalid or repeated ones are dropped silently (docs/autopilots.md).
             elif self.origin is None and self._valid_e7(msg.latitude, msg.longitude):
                 self._set_origin(int(msg.latitude), int(msg.longitude), int(msg.altitude))
         elif (

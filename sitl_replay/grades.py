@@ -1,6 +1,6 @@
 """IMU grade presets (consumer MEMS .. navigation) as 1-sigma error parameters, every one overridable.
 
-Numbers follow the grade table of NAVIGATION.md (order of magnitude, datasheet classes named there).
+Numbers follow the grade table of docs/physics.md (order of magnitude, datasheet classes named there).
 
 API:
     ImuGrade                 frozen dataclass of error parameters in datasheet units
@@ -72,7 +72,7 @@ def parameter_fields() -> list[dataclasses.Field]:
     return [f for f in dataclasses.fields(ImuGrade) if f.name != "name"]
 
 
-# Presets. Sources: NAVIGATION.md grade table; datasheet classes MPU-6000 / ICM-42688 (consumer),
+# Presets. Sources: docs/physics.md grade table; datasheet classes MPU-6000 / ICM-42688 (consumer),
 # ADIS16470 (industrial: 8 deg/h in-run, 0.34 deg/sqrt(h), 0.037 m/s/sqrt(h), 13 ug in-run),
 # Honeywell HG4930 (tactical: 0.25 deg/h, 0.04 deg/sqrt(h), 0.06 m/s/sqrt(h)) and HG9900
 # (navigation: 0.003 deg/h, 0.002 deg/sqrt(h), 25 ug). Values the table does not give (scale

@@ -2,7 +2,7 @@
 
 IMU messages at the simulation rate, HEARTBEAT 1 Hz, ATTITUDE 10 Hz, GPS_RAW_INT 5 Hz, PARAM_VALUE.
 
-autopilot="px4" writes what a PX4 sends instead (MAVLINK.md "Observed on a real PX4"): HEARTBEAT
+autopilot="px4" writes what a PX4 sends instead (docs/autopilots.md "Measured on real SITLs"): HEARTBEAT
 autopilot MAV_AUTOPILOT_PX4, HIGHRES_IMU only, one PARAM_VALUE EKF2_IMU_CTRL (int32 bytewise in
 the float) instead of ArduPilot's gyro calibration parameters, and, while its bit 0 is set,
 HIGHRES_IMU minus EKF2's simulated gyro-bias estimate (sitl_replay.px4, shared with the emulator).
@@ -196,11 +196,11 @@ def imu_readings(sim: SimResult, options: MessageOptions) -> tuple[np.ndarray, n
         raise ValueError("gyro calibration needs a boot rest with samples (scenario.boot_s > 0)")
     if options.gyro_cal:
         # AP_InertialSensor subtracts INS_GYROFFS from every reading; at rest that removes the
-        # Earth rate too (MAVLINK.md, "inferred from its code").
+        # Earth rate too (docs/autopilots.md, "inferred from its code").
         omega = omega - sim.gyro_cal_offsets_rad_s
     if options.autopilot == "px4" and options.ekf2_imu_ctrl & px4.EKF2_IMU_CTRL_GYRO_BIAS:
         # PX4's HIGHRES_IMU subtracts EKF2's gyro-bias estimate, which at rest takes the Earth rate
-        # (MAVLINK.md). The estimate runs on the float32 readings, as the emulator's does on a log.
+        # (docs/autopilots.md). The estimate runs on the float32 readings, as the emulator's does on a log.
         omega32 = omega.astype(np.float32).astype(float)
         omega = omega32 - px4.px4_gyro_bias(sim.time_usec * 1e-6, omega32)
     return omega, sim.f_b_m_s2

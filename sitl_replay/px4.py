@@ -3,7 +3,7 @@
 - EKF2_IMU_CTRL, the one PX4 parameter emulated, and PX4's bytewise int32 parameter encoding.
 - GyroBiasLowPass: the simulated EKF2 gyro-bias estimate that PX4's HIGHRES_IMU stream subtracts.
 
-Sources: /work/shared/MAVLINK.md, "Observed on a real PX4" (SITL of PX4 main, March 2026), and
+Sources: docs/autopilots.md, "Measured on real SITLs" (SITL of PX4 main, March 2026), and
 PX4-Autopilot's src/modules/mavlink/mavlink_parameters.cpp (PARAM_SET copies the 4 raw bytes of
 param_value into an int32 parameter: param_set(param, &set.param_value), and refuses a param_type
 that is not the parameter's own: "param types mismatch").
@@ -27,7 +27,7 @@ EKF2_IMU_CTRL_DEFAULT = 7  # PX4 default: gyro bias, accel bias, gravity vector 
 EKF2_IMU_CTRL_MAX = 7  # the bitmask's three defined bits
 
 # Time constant of the simulated EKF2 gyro-bias estimate (first-order low-pass on the IMU clock).
-# MAVLINK.md: at rest PX4's bias-corrected HIGHRES_IMU read 0.006x the Earth rate (EKF2 takes the
+# docs/autopilots.md: at rest PX4's bias-corrected HIGHRES_IMU read 0.006x the Earth rate (EKF2 takes the
 # Earth rate for gyro bias before an origin exists). With 10 s the residual of a constant rate is
 # exp(-60/10) = 0.25 % after a minute at rest, well under 1 %.
 PX4_GYRO_BIAS_TAU_S = 10.0

@@ -16,7 +16,7 @@ Kinematics: the local-geographic (NED) mechanisation run backwards (Titterton & 
 Strapdown Inertial Navigation Technology, 2nd ed., sec. 3.5.3, local geographic frame):
     omega_ib^b = C_n^b (omega_ie^n + omega_en^n) + omega_nb^b
     f^n        = dv^n/dt + (2 omega_ie^n + omega_en^n) x v^n - g^n      (velocity equation for f)
-    omega_ie^n = Omega (cos phi, 0, -sin phi)                           (NAVIGATION.md)
+    omega_ie^n = Omega (cos phi, 0, -sin phi)                           (docs/physics.md)
     omega_en^n = (v_E / (R_E + h), -v_N / (R_N + h), -v_E tan phi / (R_E + h))   (transport rate)
 g is WGS84 normal gravity (gravitation plus centrifugal), so at rest f^n = (0, 0, -g).
 Roll and pitch (ZYX Euler) stay constant; the body turns about the local vertical only, so

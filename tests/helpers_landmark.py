@@ -19,7 +19,7 @@ from companion.nav.constants import DEG_PER_H_TO_RAD_S
 GEOD = Geodesic.WGS84
 r = math.radians
 HEADING, ROLL, PITCH = 37.0, 1.5, -2.0
-# navigation grade (NAVIGATION.md table): 0.003 deg/h, 25 ug residual bias
+# navigation grade (docs/physics.md table): 0.003 deg/h, 25 ug residual bias
 COV_W = (0.003 * DEG_PER_H_TO_RAD_S) ** 2 * np.eye(3)
 COV_F = (25e-6 * 9.80665) ** 2 * np.eye(3)
 

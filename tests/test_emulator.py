@@ -324,9 +324,7 @@ def test_bad_input_is_a_one_line_error(tmp_path, capsys):
 
 def test_exits_zero_at_end_of_a_real_log(capsys):
     """The real ArduCopter log (MAVLink 1, bad frames inside) replays to the end without error."""
-    real = Path("/work/shared/real_tlogs/arducopter_flight.tlog")
-    if not real.exists():
-        pytest.skip("real log not present")
+    real = Path(__file__).parent / "data" / "arducopter_flight.tlog"
     port = free_udp_port()
     rc = emulator.main([str(real), "--url", f"udpout:127.0.0.1:{port}", "--speed", "0"])
     assert rc == 0

@@ -1,5 +1,5 @@
 """The emulator's PX4 personality (`--autopilot px4`) over real loopback UDP, checked with pymavlink as
-the peer against PX4's observed behaviour (MAVLINK.md "Observed on a real PX4") and its sources:
+the peer against PX4's observed behaviour (docs/autopilots.md "Measured on real SITLs") and its sources:
 HEARTBEAT, the COMMAND_INT frame rule, origin/home, EKF2's external-position rule, the one
 parameter EKF2_IMU_CTRL (int32 bytewise in the float), bias-corrected HIGHRES_IMU, the first-peer
 lock of a listening link, and one-line option errors."""

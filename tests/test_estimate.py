@@ -139,13 +139,13 @@ def test_navigation_grade_fix_is_valid_and_its_sigmas_are_honest(seed):
         ((fix.pitch_deg - truth["pitch_deg"]), fix.sigma_pitch_deg),
     ]:
         assert abs(err) < 4 * sigma, (err, sigma)
-    # NAVIGATION.md lower bound from the angle random walk alone, N / (Omega sqrt(T))
+    # docs/physics.md lower bound from the angle random walk alone, N / (Omega sqrt(T))
     n_arw = g.gyro_arw_deg_rth * math.pi / 180 / 60  # rad/sqrt(s)
     duration = t[-1] - t[0]
     bound = n_arw / (EARTH_RATE_RAD_S * math.sqrt(duration))
     assert math.radians(fix.sigma_lat_deg) > bound
     assert math.radians(fix.sigma_heading_deg) > bound / math.cos(math.radians(45.0))
-    # and close to the first-order prediction (NAVIGATION.md "Latitude" error terms):
+    # and close to the first-order prediction (docs/physics.md "Error models" error terms):
     # var(dphi) = (b^2 + N^2 / T_eff) / Omega^2 + (a / g)^2, T_eff = 1 / (factor * rate)
     b = configured(g)["gyro_bias_deg_h"] * DEG_PER_H_TO_RAD_S
     a = configured(g)["accel_bias_mg"] * 1e-3 * STANDARD_GRAVITY_M_S2
@@ -245,7 +245,7 @@ def test_earth_rate_removed_by_the_boot_calibration():
         "gyro reads 0.02x the Earth rate at rest: the boot gyro calibration "
         "probably removed it (set INS_GYR_CAL=0)"
     )
-    # The advice is the sending autopilot's: PX4 has no INS_GYR_CAL (MAVLINK.md, real PX4).
+    # The advice is the sending autopilot's: PX4 has no INS_GYR_CAL (docs/autopilots.md, real PX4).
     fix = estimate_fix(s, cfg, HIGHRES._replace(autopilot="px4"))
     assert not fix.valid and "EKF2_IMU_CTRL" in fix.reason and "INS_GYR_CAL" not in fix.reason
     fix = estimate_fix(s, cfg, HIGHRES)  # unknown autopilot: both cures

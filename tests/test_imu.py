@@ -197,7 +197,7 @@ def test_acc_gyro_columns_equal_field_by_field(message):
 
 
 def px4_int_param(name, value, sysid=1, pos=0):
-    """A PARAM_VALUE as PX4 sends an int32: its bytes in the float field (MAVLINK.md)."""
+    """A PARAM_VALUE as PX4 sends an int32: its bytes in the float field (docs/autopilots.md)."""
     import struct
 
     a = params(sysid, pos, **{name: struct.unpack("<f", struct.pack("<i", value))[0]})

@@ -306,7 +306,7 @@ def replies(inj: Injector, t0: float, t1: float, answer, fix=None, hz: float = 2
 
 
 def px4(msg):
-    """What a real PX4 answered (MAVLINK.md, "Observed on a real PX4")."""
+    """What a real PX4 answered (docs/autopilots.md, "Measured on real SITLs")."""
     if msg.get_type() == "COMMAND_INT" and msg.frame != mavlink2.MAV_FRAME_GLOBAL_INT:
         return [ack(msg.command, 9)]  # COMMAND_UNSUPPORTED_MAV_FRAME
     if msg.get_type() in ("COMMAND_INT", "COMMAND_LONG") and msg.command == 611:

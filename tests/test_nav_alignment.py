@@ -73,7 +73,7 @@ def test_atan2_cancels_a_common_gyro_scale_error_but_arcsin_does_not():
 
 
 def test_jacobian_matches_the_textbook_bias_sensitivities():
-    # NAVIGATION.md: dphi ~ (b_U cos phi - b_N sin phi)/Omega + a_N/g, b_E does not enter;
+    # docs/physics.md: dphi ~ (b_U cos phi - b_N sin phi)/Omega + a_N/g, b_E does not enter;
     # dpsi ~ b_E/(Omega cos phi) + (a_E/g) tan phi. Checked level and facing north (body = NED).
     lat = math.radians(40)
     g = normal_gravity_m_s2(lat)
@@ -89,7 +89,7 @@ def test_jacobian_matches_the_textbook_bias_sensitivities():
     )
     # By hand, body = NED: e = d x w ~ (-b_E, Omega cos phi, 0), so psi_hat = atan2(-b_E, Omega cos phi)
     # and d psi_hat / d b_E = -1/(Omega cos phi); an east accel bias tilts d by -a_E/g about north,
-    # e_x ~ (a_E/g) tan phi, so d psi_hat / d a_E = +tan(phi)/g. NAVIGATION.md's magnitudes.
+    # e_x ~ (a_E/g) tan phi, so d psi_hat / d a_E = +tan(phi)/g. docs/physics.md's magnitudes.
     assert jac[1, 1] == pytest.approx(-1 / (omega * math.cos(lat)), rel=1e-5)
     assert jac[1, 4] == pytest.approx(math.tan(lat) / g, rel=1e-5)
     assert jac[1, 0] == pytest.approx(0.0, abs=1e-3)

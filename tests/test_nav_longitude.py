@@ -84,7 +84,7 @@ def test_geodesic_solver_recovers_a_direct_position_to_a_millimetre(lat, lon, az
     [(10e3, 5.0, 30.0), (100e3, 700.0, 2_000.0), (500e3, 20e3, 60e3)],
 )
 def test_rhumb_error_for_a_sighted_azimuth_as_in_navigation_md(distance_m, low_m, high_m):
-    # NAVIGATION.md: at 45 deg and A = 60 deg, ~14 m at 10 km, ~1.4 km at 100 km, ~36 km at 500 km.
+    # docs/physics.md: at 45 deg and A = 60 deg, ~14 m at 10 km, ~1.4 km at 100 km, ~36 km at 500 km.
     lat0, lon0 = landmark_from(45.0, 30.0, 60.0, distance_m)
     for rhumb in (rhumb_longitude, rhumb_longitude_ellipsoid):
         err_m = abs(east_metres(45.0, rhumb(r(lat0), r(lon0), r(45.0), r(60.0)) - r(30.0)))
@@ -105,7 +105,7 @@ def test_sensitivities_match_finite_differences_of_the_solver():
     up = geodesic_longitude(r(lat0), r(lon0), r(48.0), r(-58.0) + h)
     down = geodesic_longitude(r(lat0), r(lon0), r(48.0), r(-58.0) - h)
     assert sol.dlon_dazimuth == pytest.approx((up - down) / (2 * h), rel=1e-5)
-    # Position slides along the bearing line: R dphi / |cos A| (NAVIGATION.md); exact as the
+    # Position slides along the bearing line: R dphi / |cos A| (docs/physics.md); exact as the
     # landmark gets close (the line's azimuth turns with the meridians' convergence).
     lat0, lon0 = landmark_from(48.0, 30.0, -58.0, 2e3)
     sol = solve_longitude(r(lat0), r(lon0), r(48.0), r(-58.0))

@@ -9,7 +9,7 @@ from companion.nav import longitude_error, rhumb_longitude, rhumb_longitude_appr
 ARCMIN = math.radians(1 / 60)
 LAT0, LON0, LAT, AZ = map(math.radians, (50.0, 30.0, 48.0, -58.0))
 
-# PAPER.md, Table 1: (dA, dphi, d(dlambda)) in arc minutes.
+# docs/method.md, Table 1: (dA, dphi, d(dlambda)) in arc minutes.
 TABLE_1 = [
     (1, 3, -7.36),
     (3, 5, -12.53),
@@ -45,7 +45,7 @@ def test_eq11_is_the_derivative_of_eq7():
 
 
 def test_eq8_and_eq9_approximate_eq7_and_the_gap_grows_with_distance():
-    # PAPER.md, Fig. 3: |(7) - (8)| grows as the point moves away from the landmark (phi0 = 50).
+    # docs/method.md, Fig. 3: |(7) - (8)| grows as the point moves away from the landmark (phi0 = 50).
     gaps = []
     for lat_deg in (49.0, 48.0, 47.0, 46.0):
         lat = math.radians(lat_deg)

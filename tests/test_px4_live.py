@@ -1,7 +1,7 @@
 """`companion run` against both personalities of the emulated autopilot (sitl_replay's
 `--autopilot ardupilot|px4`), through the lossy relay and on a clean link.
 
-PX4 as MAVLINK.md records it: COMMAND_INT only in MAV_FRAME_GLOBAL_INT (else result 9), 611
+PX4 as docs/autopilots.md records it: COMMAND_INT only in MAV_FRAME_GLOBAL_INT (else result 9), 611
 unsupported, the origin by the SET_GPS_GLOBAL_ORIGIN message, home by COMMAND_LONG, EKF2_IMU_CTRL
 answered bytewise and, while its bit 0 is set, HIGHRES_IMU with EKF2's bias estimate (the Earth
 rate) subtracted. Checked: origin and home confirmed (and within 2 s of IMU time of the first fix

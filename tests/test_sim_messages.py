@@ -175,7 +175,7 @@ def test_gyro_cal_emulation_removes_offsets_and_earth_rate():
 
 
 def test_int16_gyro_cannot_carry_earth_rate():
-    """MAVLINK.md: 1 mrad/s is 14x the Earth rate, so SCALED_IMU gyros read 0 at rest."""
+    """docs/autopilots.md: 1 mrad/s is 14x the Earth rate, so SCALED_IMU gyros read 0 at rest."""
     sim = simulate(Scenario(45.0, 0.0, 0.0, 90.0, stationary_s=10.0), grade("navigation"), 50.0, 1)
     imu = {s.name: s for s in to_messages(sim, MessageOptions(message="SCALED_IMU2"))}["SCALED_IMU2"]
     for axis in "xyz":

@@ -31,7 +31,7 @@ IDEAL = grade("ideal")
 
 
 def closed_form_rest(lat_deg, alt_m, roll_deg, pitch_deg, heading_deg):
-    """omega_b = C_nb Omega (cos phi, 0, -sin phi), f_b = C_nb (0, 0, -g) (NAVIGATION.md)."""
+    """omega_b = C_nb Omega (cos phi, 0, -sin phi), f_b = C_nb (0, 0, -g) (docs/physics.md)."""
     c_nb = dcm_body_to_ned(roll_deg * DEG, pitch_deg * DEG, heading_deg * DEG).T
     lat = lat_deg * DEG
     return c_nb @ earth_rate_ned_rad_s(lat), c_nb @ specific_force_ned_m_s2(lat, alt_m)

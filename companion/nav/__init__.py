@@ -1,6 +1,6 @@
 """Pure navigation math: numpy in, numbers out (radians, SI). Imports neither pymavlink nor zenoh.
 
-The names DESIGN.md promises: latitude, gyrocompass, rhumb_longitude (paper eq. 7),
+The names the README promises: latitude, gyrocompass, rhumb_longitude (paper eq. 7),
 rhumb_longitude_approx (eq. 8), longitude_error (eq. 11), geodesic_longitude (line of sight);
 solve_fused: one least-squares fix from the gyrocompass and every landmark's bearing and range.
 """

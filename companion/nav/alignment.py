@@ -33,7 +33,7 @@ def latitude(omega_b_rad_s, f_b_m_s2, method: str = "atan2") -> float:
     vector (m/s^2) in the same frame (at rest it points up). Neither the tilt nor the heading of
     the IMU enters: only the angle between the two vectors does.
 
-    method="atan2" (default): phi = atan2(w.u, |w - (w.u) u|), u = f/|f| (NAVIGATION.md): vertical
+    method="atan2" (default): phi = atan2(w.u, |w - (w.u) u|), u = f/|f| (docs/physics.md): vertical
     over horizontal Earth-rate component; cancels a common gyro scale error, never leaves a domain.
     method="arcsin": the paper's eq. (4), phi = arcsin(w.g / (g Omega)) with nominal Omega and the
     measured |f| as g; raises ValueError when noise pushes the ratio outside [-1, 1].
@@ -77,8 +77,8 @@ def body_to_ned_dcm(omega_b_rad_s, f_b_m_s2) -> np.ndarray:
     """C_b^n from the two vectors at rest: the NED axes resolved in the body frame are its rows.
 
     d = -f/|f| (down), e = (d x w)/|d x w| (east: only the horizontal Earth rate steers it),
-    n = e x d (NAVIGATION.md, "Heading"). Raises ValueError when w is parallel to the vertical
-    (a pole, or a gyro that sees no horizontal Earth rate).
+    n = e x d (docs/method.md, "Heading, roll and pitch"). Raises ValueError when w is parallel to
+    the vertical (a pole, or a gyro that sees no horizontal Earth rate).
     """
     w = vector3("omega_b_rad_s", omega_b_rad_s)
     f = vector3("f_b_m_s2", f_b_m_s2)
@@ -99,7 +99,7 @@ def gyrocompass(omega_b_rad_s, f_b_m_s2) -> Attitude:
     """Analytic gyrocompassing: roll, pitch and true heading (rad) of the FRD body at rest.
 
     Heading = atan2(e_x, n_x) with the rows of :func:`body_to_ned_dcm`; identical to levelling
-    the gyro vector with roll/pitch and taking atan2(-w'_y, w'_x) (NAVIGATION.md).
+    the gyro vector with roll/pitch and taking atan2(-w'_y, w'_x) (docs/physics.md).
     """
     roll, pitch, heading = euler_from_dcm(body_to_ned_dcm(omega_b_rad_s, f_b_m_s2))
     return Attitude(roll, pitch, heading)

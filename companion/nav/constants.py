@@ -22,7 +22,7 @@ EARTH_RATE_RAD_S = 7.292115e-5
 # Somigliana normal gravity (NIMA TR8350.2 eq. 4-1): gamma_e at the equator and k.
 GAMMA_E_M_S2 = 9.7803253359
 SOMIGLIANA_K = 0.00193185265241
-# Free-air gradient of normal gravity, (m/s^2)/m (NAVIGATION.md, first-order in height).
+# Free-air gradient of normal gravity, (m/s^2)/m (docs/physics.md, first-order in height).
 GRAVITY_HEIGHT_GRADIENT_S2 = 3.086e-6
 
 DEG = math.pi / 180.0

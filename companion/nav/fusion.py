@@ -658,7 +658,7 @@ def rest_time_to_sigma_s(
 
     The mean vectors' covariance after a rest of T seconds is noise * elapsed_s / T + floor: the
     measured (batch-means) part falls as 1/T, white noise averaging down as 1/sqrt(T) in sigma
-    (NAVIGATION.md, lower bounds), while the residual bias floor stays. It is propagated through the
+    (docs/physics.md, "Lower bounds"), while the residual bias floor stays. It is propagated through the
     same linearized fix (``lin``): the posterior is not linear in the input covariance, so T is found
     by doubling and then bisection on log T (to 0.1 %). 0 when already met; None when even the floor
     alone (T -> inf) does not meet it. Where the gyro's 1-sigma exceeds ``max_gyro_sigma_rad_s`` the

@@ -2,7 +2,7 @@
 
 The paper's eq. (7)-(9) (rhumb line on a sphere), the ellipsoidal rhumb line (isometric latitude)
 and the WGS84 geodesic line of sight, the default: a sighted azimuth is a geodesic azimuth
-(NAVIGATION.md, "Longitude from a sighted landmark"). All angles in radians.
+(docs/method.md, "Longitude: the geodesic line of sight instead of the rhumb line"). All angles in radians.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from companion.nav.constants import WGS84_E, radii_of_curvature_m
 LONGITUDE_METHODS = ("geodesic", "rhumb_ellipsoid", "rhumb", "rhumb_approx", "rhumb_mean")
 
 # Within this of +-90 deg the bearing line runs along the latitude parallel: the intersection
-# is lost (NAVIGATION.md). 0.5 deg: the point already slides 115 m per metre of latitude error.
+# is lost (docs/physics.md). 0.5 deg: the point already slides 115 m per metre of latitude error.
 MIN_ABS_COS_AZIMUTH = math.sin(math.radians(0.5))
 # Beyond this latitude the meridians converge too fast for a bearing-line intersection.
 MAX_ABS_LAT_RAD = math.radians(89.5)

@@ -3,7 +3,7 @@
 timeline: gyro and specific-force magnitudes with the rests, gaps, outages and detector states;
 convergence: latitude, longitude and heading over one rest with 1- and 2-sigma bands and GNSS;
 fix_map: east/north metres around the reference with the error ellipses, GNSS and landmarks;
-allan: the gyro's Allan deviation against the Earth rate and the IMU grades of NAVIGATION.md.
+allan: the gyro's Allan deviation against the Earth rate and the IMU grades of docs/physics.md.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from companion.report.collect import Rest, StreamTrace
 DPI = 100
 RAD_S_TO_DEG_H = 180.0 / math.pi * 3600.0
 EARTH_RATE_DEG_H = EARTH_RATE_RAD_S * RAD_S_TO_DEG_H  # 15.04
-# NAVIGATION.md, "IMU grades": in-run gyro bias (instability), deg/h: (low, high)
+# docs/physics.md, "IMU grades": in-run gyro bias (instability), deg/h: (low, high)
 GRADE_BIAS_DEG_H = (
     ("consumer MEMS", 5.0, 20.0),
     ("industrial MEMS", 8.0, 8.0),
@@ -320,5 +320,5 @@ def allan(adev: AllanDeviation, configured_bias_deg_h: float | None) -> bytes:
     ax.grid(True, which="both", lw=0.3, alpha=0.6)
     ax.legend(loc="lower left", fontsize=9)
     ax.set_title(f"Overlapping Allan deviation of the longest rest's gyro ({adev.samples} samples, "
-                 f"{adev.t_end_s - adev.t_start_s:.0f} s); grades from NAVIGATION.md", fontsize=10)
+                 f"{adev.t_end_s - adev.t_start_s:.0f} s); grades from docs/physics.md", fontsize=10)
     return png(fig)

@@ -278,7 +278,7 @@ def _figures(report: Report) -> str:
                            f"rest ({a.samples} samples, IMU time {a.t_start_s:.1f} .. {a.t_end_s:.1f} s). "
                            "The thick line is the Earth rate: a gyro whose curve stays above it cannot "
                            "find north. Grey bands and dashed lines: in-run bias of each IMU grade "
-                           "(NAVIGATION.md); an Allan floor is about 0.664 times the bias instability. "
+                           "(docs/physics.md); an Allan floor is about 0.664 times the bias instability. "
                            "A constant turn-on bias does not show here."))
     else:
         out.append("<p>No rest long enough for an Allan deviation.</p>")

@@ -2,7 +2,7 @@
 a state machine on the IMU clock, fix + at-rest in, MAVLink messages and outcome events out.
 
 No I/O here: the service loop sends Injector.update()'s messages and feeds back the autopilot's
-COMMAND_ACK / GPS_GLOBAL_ORIGIN / HOME_POSITION through on_message(). Rules: MAVLINK.md.
+COMMAND_ACK / GPS_GLOBAL_ORIGIN / HOME_POSITION through on_message(). Rules: docs/autopilots.md.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ MAV_CMD_EXTERNAL_POSITION_ESTIMATE = mavlink2.MAV_CMD_EXTERNAL_POSITION_ESTIMATE
 MAV_CMD_DO_SET_HOME = mavlink2.MAV_CMD_DO_SET_HOME  # 179
 MAV_CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE  # 512
 
-# ArduPilot's EKF "good to align" limits for a GPS (MAVLINK.md): above them GPS_INPUT is ignored.
+# ArduPilot's EKF "good to align" limits for a GPS (docs/autopilots.md): above them GPS_INPUT is ignored.
 EKF_MAX_HORIZ_ACCURACY_M = 5.0
 # HDOP = sigma_horizontal / sigma_UERE (Misra & Enge, "Global Positioning System", sec. 6.1).
 # A 2 m UERE makes ArduPilot's two checks agree: 5 m accuracy <-> HDOP 2.5.
@@ -41,7 +41,7 @@ TRANSMISSION_TIME_WRAP_S = 36_000.0
 REBOOT_BACKSTEP_S = 1.0
 # COMMAND_INT frames for a location in degE7 (x, y) and metres AMSL (z), in the order tried: a
 # real ArduCopter took MAV_FRAME_GLOBAL; a real PX4 takes only MAV_FRAME_GLOBAL_INT and answers 9
-# (COMMAND_UNSUPPORTED_MAV_FRAME) to the other (MAVLINK.md, "Observed on a real PX4").
+# (COMMAND_UNSUPPORTED_MAV_FRAME) to the other (docs/autopilots.md, "Measured on real SITLs").
 FRAMES_TRIED = {"": (mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT),
                 PX4: (mavlink2.MAV_FRAME_GLOBAL_INT, mavlink2.MAV_FRAME_GLOBAL)}
 FRAME_NAMES = {
@@ -91,7 +91,7 @@ class InjectSettings:
     sigma_alt_m: float = 30.0
     speed_accuracy_m_s: float = 0.1  # at rest by the detector's standard: speed is ~0
     # No satellites are involved. The count only feeds the driver's align check (>= 6); the
-    # honest accuracy fields are what keep a km-level fix from being trusted (MAVLINK.md).
+    # honest accuracy fields are what keep a km-level fix from being trusted (docs/autopilots.md).
     # [inject] satellites_visible: lower it to keep a vehicle's GPS checks from ever passing.
     satellites_visible: int = 10
     max_sigma_heading_deg: float = 5.0  # send yaw only when known this well, else 0 = unknown
@@ -200,7 +200,7 @@ def yaw_cdeg(heading_deg: float) -> int:
 
 
 def gps_input_message(fix: Fix, imu_time_s: float, s: InjectSettings) -> Any:
-    """GPS_INPUT (232) for a fix at rest: every field set honestly, so no ignore bit (MAVLINK.md).
+    """GPS_INPUT (232) for a fix at rest: every field set honestly, so no ignore bit (docs/autopilots.md).
     horiz_accuracy is the fix's horizontal 1-sigma (times accuracy_scale >= 1), never less."""
     h_acc = f32_at_least(fix.sigma_horizontal_m * s.accuracy_scale)
     sigma_alt_m = fix.sigma_alt_m if fix.sigma_alt_m is not None else s.sigma_alt_m
@@ -211,7 +211,7 @@ def gps_input_message(fix: Fix, imu_time_s: float, s: InjectSettings) -> Any:
         gps_id=s.gps_id,
         ignore_flags=0,  # alt, DOPs, velocities (zero: at rest) and all accuracies are given
         time_week_ms=0,
-        time_week=0,  # only used when > 0 (MAVLINK.md): no GNSS time here
+        time_week=0,  # only used when > 0 (docs/autopilots.md): no GNSS time here
         fix_type=3,  # 3D
         lat=_e7(fix.lat_deg),
         lon=_e7(wrap_lon_deg(fix.lon_deg)),
@@ -842,7 +842,7 @@ class Injector:
                            R.MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME)
                 and self.origin_state != "message"
             ):
-                # PX4 does not implement 611 (UNSUPPORTED in MAV_FRAME_GLOBAL_INT: MAVLINK.md).
+                # PX4 does not implement 611 (UNSUPPORTED in MAV_FRAME_GLOBAL_INT: docs/autopilots.md).
                 self._fallback_to_message(out, t, f"MAV_CMD_DO_SET_GLOBAL_ORIGIN {name}")
             elif result in (R.MAV_RESULT_TEMPORARILY_REJECTED, R.MAV_RESULT_IN_PROGRESS,
                             R.MAV_RESULT_CANCELLED):

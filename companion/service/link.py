@@ -39,7 +39,7 @@ CONTROL_MESSAGE_IDS = frozenset(
         mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
         mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
         mavlink2.MAVLINK_MSG_ID_STATUSTEXT,
-        mavlink2.MAVLINK_MSG_ID_PARAM_VALUE,  # INS_GYROFFS_* read back (MAVLINK.md, IMU section)
+        mavlink2.MAVLINK_MSG_ID_PARAM_VALUE,  # INS_GYROFFS_* read back (docs/autopilots.md, "IMU messages")
     }
 )
 
@@ -459,7 +459,7 @@ class MavlinkLink:
         return True
 
     def _send_heartbeat(self) -> None:
-        # A companion: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID (MAVLINK.md, identity).
+        # A companion: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID (docs/autopilots.md, identity).
         hb = mavlink2.MAVLink_heartbeat_message(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
             mavlink2.MAV_AUTOPILOT_INVALID,

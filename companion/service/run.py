@@ -83,7 +83,7 @@ INJECTOR_MESSAGES = frozenset({"COMMAND_ACK", "GPS_GLOBAL_ORIGIN", "HOME_POSITIO
 # (a minute at rest: 300 samples; ArduPilot streams it in its RAW_SENS group anyway).
 BARO_RATE_HZ = 5.0
 BARO_MAX_AGE_S = 86400.0  # pressure samples kept (5 Hz: 7 MB); a longer rest uses its last day
-# The inject modes that send an altitude (EXTERNAL_POSITION_ESTIMATE sends z = NaN: MAVLINK.md).
+# The inject modes that send an altitude (EXTERNAL_POSITION_ESTIMATE sends z = NaN: docs/autopilots.md).
 ALTITUDE_MODES = ("origin", "home", "gps_input")
 
 

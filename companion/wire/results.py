@@ -1,7 +1,7 @@
 """MAV_RESULT (COMMAND_ACK.result) names from MAVLink's common.xml, all of them.
 
 pymavlink's ardupilotmega dialect (2.4.50) lacks 6 CANCELLED and calls 9 "ENUM_END", the number
-a real PX4 answers for a COMMAND_INT in a frame it does not take (MAVLINK.md). Checked against
+a real PX4 answers for a COMMAND_INT in a frame it does not take (docs/autopilots.md). Checked against
 pymavlink's names where it has them in tests/test_wire_frames.py.
 """
 
