@@ -45,6 +45,9 @@ class ImuConfig:
         None, lo=0.0, hi=1e6, doc="1-sigma residual gyro bias; unset = consumer MEMS"
     )
     accel_bias_mg: float | None = spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias")
+    gyro_bias_instability_deg_h: float | None = spec(
+        None, lo=0.0, hi=1e6, doc="datasheet bias instability: the bias's wander between rests; "
+                                  "unset = as large as gyro_bias_deg_h")
     gyro_scale_ppm: float | None = spec(
         None, lo=0.0, hi=1e6, doc="1-sigma gyro scale-factor error; unset = consumer MEMS (10000 ppm)")
     accel_scale_ppm: float | None = spec(
@@ -299,6 +302,7 @@ def pipeline_settings(cfg: Config) -> PipelineSettings:
     return PipelineSettings(
         gyro_bias_deg_h=cfg.imu.gyro_bias_deg_h,
         accel_bias_mg=cfg.imu.accel_bias_mg,
+        gyro_bias_instability_deg_h=cfg.imu.gyro_bias_instability_deg_h,
         gyro_scale_ppm=cfg.imu.gyro_scale_ppm,
         accel_scale_ppm=cfg.imu.accel_scale_ppm,
         landmarks=landmarks,

@@ -69,6 +69,21 @@ def accel_bias_m_s2(settings: PipelineSettings) -> float:
     return (UNKNOWN_ACCEL_BIAS_MG if b is None else b) * 1e-3 * STANDARD_GRAVITY_M_S2
 
 
+# A Gauss-Markov bias whose Allan deviation bottoms out at 0.664 B (IEEE Std 952, flicker floor)
+# has a stationary 1-sigma of 0.664 B / 0.4365 (the peak of a Gauss-Markov process's Allan
+# deviation over its sigma: El-Sheimy et al., IEEE TIM 57(1), 2008): 1.52 B.
+GM_SIGMA_PER_BIAS_INSTABILITY = 0.664 / 0.4365
+
+
+def gyro_drift_rad_s(settings: PipelineSettings) -> float:
+    """1-sigma of the gyro bias's wander between two rests, rad/s: from the datasheet's bias
+    instability, else (unknown) as large as the whole configured residual bias."""
+    b = settings.gyro_bias_instability_deg_h
+    if b is None:
+        return gyro_bias_rad_s(settings)
+    return GM_SIGMA_PER_BIAS_INSTABILITY * b * DEG_PER_H_TO_RAD_S
+
+
 def scale_error(ppm: float | None) -> float:
     """A configured 1-sigma scale-factor error as a fraction (unknown -> consumer MEMS)."""
     return (UNKNOWN_SCALE_PPM if ppm is None else ppm) * 1e-6

@@ -30,6 +30,7 @@ from companion.estimate import (
     accel_bias_m_s2,
     estimate_fix,
     gyro_bias_rad_s,
+    gyro_drift_rad_s,
     rest_long_enough,
     scale_error,
 )
@@ -1083,7 +1084,9 @@ class Pipeline:
             positions.append(Position(cur.summary.omega_b_rad_s, cur.summary.f_b_m_s2, cur.cov_omega_rad2_s2,
                                       rotation, cur.turn_ref[0] - prev.turn_ref[0]))
         try:
-            return solve_positions(positions, bias, lat_method=self.settings.estimate.lat_method)
+            return solve_positions(positions, bias, lat_method=self.settings.estimate.lat_method,
+                                   drift_sigma_rad_s=gyro_drift_rad_s(self.settings),
+                                   turn_scale_error=scale_error(self.settings.gyro_scale_ppm))
         except (ValueError, np.linalg.LinAlgError):
             return None
 

@@ -138,6 +138,9 @@ class PipelineSettings:
     gyro_bias_deg_h: float | None = spec(
         None, lo=0.0, hi=1e6, doc="1-sigma residual gyro bias, deg/h; None = unknown: consumer MEMS")
     accel_bias_mg: float | None = spec(None, lo=0.0, hi=1e4, doc="1-sigma residual accelerometer bias, mg")
+    gyro_bias_instability_deg_h: float | None = spec(
+        None, lo=0.0, hi=1e6, doc="the datasheet's gyro bias instability (Allan floor / 0.664), deg/h: how "
+                                  "far the bias wanders between two rests; None = as far as gyro_bias_deg_h")
     gyro_scale_ppm: float | None = spec(
         None, lo=0.0, hi=1e6, doc="1-sigma gyro scale-factor error, ppm; None = unknown: consumer MEMS")
     accel_scale_ppm: float | None = spec(

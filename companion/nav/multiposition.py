@@ -9,8 +9,13 @@ force and heading psi_i,
     omega_i = (1 + k) C_n^b(r_i, p_i, psi_i) Omega_n(lat) + b,   Omega_n = Omega (cos lat, 0, -sin lat),
 
 one gyro bias b for every rest (the same power cycle) and one scale k of the Earth rate as the gyro
-reads it. Unknowns: lat, psi_1..psi_n, k, b (3). The observations are the mean gyro vectors with
-their noise covariance (the batch-means one: no bias floor), b's prior N(0, sigma_b^2 I) (the
+reads it. The bias also wanders in-run (a Gauss-Markov drift, the datasheet's bias instability):
+each rest's part of it is taken as independent noise of 1-sigma ``drift_sigma_rad_s`` added to that
+rest's gyro covariance (an upper bound: the drifts of nearby rests are correlated, which would let
+more of them cancel). Without it a tactical gyro's drift between two rests a minute apart (0.1 deg/h
+of instability) put the two-position heading 5 of its sigmas off.
+Unknowns: lat, psi_1..psi_n, k, b (3). The observations are the mean gyro vectors with their noise
+covariance (the batch-means one: no bias floor), b's prior N(0, sigma_b^2 I) (the
 configured residual bias) and k's, loose (SCALE_PRIOR): as in the one-position atan2 latitude, the
 Earth rate's magnitude (a gyro scale error) carries no latitude, only the ratio of the vertical to
 the horizontal rate does. Gauss-Newton on the whitened residuals, numerical Jacobian; the
@@ -99,15 +104,19 @@ def _predicted(x: np.ndarray, levels: Sequence[tuple[float, float]]) -> np.ndarr
 
 
 def solve_positions(positions: Sequence[Position], bias_sigma_rad_s: float, *,
-                    lat_method: str = "atan2") -> MultiPosition:
-    """The joint solution of every position (the last one is where the vehicle stands now)."""
+                    lat_method: str = "atan2", drift_sigma_rad_s: float = 0.0,
+                    turn_scale_error: float = TURN_SCALE_ERROR) -> MultiPosition:
+    """The joint solution of every position (the last one is where the vehicle stands now).
+    ``drift_sigma_rad_s``: 1-sigma of the bias each rest has apart from the common one (module
+    docstring); ``turn_scale_error``: the measured turns' 1-sigma per radian turned."""
     if len(positions) < 2:
         raise ValueError("a multi-position alignment needs at least two rests")
     if not (bias_sigma_rad_s > 0 and math.isfinite(bias_sigma_rad_s)):
         raise ValueError(f"bias_sigma_rad_s must be finite and > 0, got {bias_sigma_rad_s}")
     ws = [vector3("omega_b_rad_s", p.omega_b_rad_s) for p in positions]
     fs = [vector3("f_b_m_s2", p.f_b_m_s2) for p in positions]
-    covs = [covariance("cov_omega_rad2_s2", p.cov_omega_rad2_s2, 3) for p in positions]
+    covs = [covariance("cov_omega_rad2_s2", p.cov_omega_rad2_s2, 3) + drift_sigma_rad_s**2 * np.eye(3)
+            for p in positions]
     levels = [level_attitude(f) for f in fs]
     n = len(positions)
     turns = []  # (i, measured rotation, its yaw seen from the previous level frame, sigma, dt)
@@ -118,7 +127,7 @@ def solve_positions(positions: Sequence[Position], bias_sigma_rad_s: float, *,
         rot = np.asarray(rot, dtype=float)
         composed = dcm_body_to_ned(*levels[i - 1], 0.0) @ rot
         dpsi = math.atan2(composed[1, 0], composed[0, 0])
-        sigma = max(TURN_SIGMA_FLOOR_RAD, TURN_SCALE_ERROR * abs(dpsi))
+        sigma = max(TURN_SIGMA_FLOOR_RAD, turn_scale_error * abs(dpsi))
         turns.append((i, rot, dpsi, sigma, float(positions[i].dt_from_previous_s)))
     # whitening of the gyro observations: L_i with L_i^T L_i = C_i^-1 (Cholesky of the inverse)
     try:
