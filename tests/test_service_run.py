@@ -46,7 +46,7 @@ from companion.wire.reader import read_tlog
 from sitl_replay import cli as sim_cli
 
 PREFIX = "test/run"
-SPEED = 20.0  # log seconds per wall second
+SPEED = 10.0  # log seconds per wall second (20: a loaded machine answered home after the rest had ended)
 RATE_HZ = 50.0
 STOP_BUDGET_S = 2.0
 # The live fixture's rest (IMU 9..39 s) gives valid fixes from 15 s of rest on, every 5 s: with
