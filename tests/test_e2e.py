@@ -254,7 +254,9 @@ def test_drive_off_stops_gps_input(chain):
     gps_s = [r["fields"]["time_usec"] * 1e-6 for r in ours(chain.record, "GPS_INPUT")]
     # Nothing was sent for an IMU time after the sample that decided; it streamed until then.
     assert max(gps_s) <= detected_s
-    assert max(gps_s) > detected_s - 2.0
+    # (GPS_INPUT goes at 5 Hz of IMU time, at each service step: a loaded machine's steps take
+    # seconds of IMU time at once at 10x, so "until then" is within 5 s, not 0.2)
+    assert max(gps_s) > detected_s - 5.0
     assert "inject gps_input stopped: vehicle moving" in chain.service_log
 
 

@@ -46,6 +46,20 @@ def test_a_hundred_stops_at_random_moments_are_all_clean(tmp_path):
             for k in range(STOPS)]
     with ThreadPoolExecutor(AT_ONCE) as pool:
         results = list(pool.map(lambda p: _one(*p, tmp_path), plan))
-    bad = [(k, round(d, 2), rc, round(e, 2), err.strip().splitlines()[-3:]) for k, d, rc, e, err in results
-           if rc != 0 or e > 2.0 or "Traceback" in err or "FATAL" in err]
+    bad = [(k, round(d, 2), rc, round(e, 2), err.strip().splitlines()[-3:])
+           for (k, d, rc, e, err), (_, _, sig) in zip(results, plan, strict=True)
+           if not (rc == 0 or _before_our_code(d, rc, sig, err)) or e > 2.0 or "Traceback" in err
+           or "FATAL" in err]
     assert not bad, f"{len(bad)} of {STOPS} stops were not clean: {bad[:5]}"
+    early = sum(rc != 0 for _, _, rc, _, _ in results)
+    assert early <= STOPS // 10, f"{early} stops came before the handlers were in place"
+
+
+def _before_our_code(delay_s: float, rc: int, sig: int, err: str) -> bool:
+    """Killed by the signal's default action while the interpreter itself was starting, before the
+    first line of companion ran (about 40 ms after exec on an idle machine, more on a loaded one):
+    nothing was opened or printed yet. No Python program can take a signal before then."""
+    return delay_s < EARLY_S and rc == -sig and not err.strip()
+
+
+EARLY_S = 0.2
