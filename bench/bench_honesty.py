@@ -26,11 +26,13 @@ sys.path[:0] = [str(REPO), str(REPO / "tests")]  # this tree's companion, not an
 
 from helpers_operation import (  # noqa: E402
     SIGMA_BOUND,
+    SPLIT_WORDS,
     Case,
     Outcome,
     as_dict,
     coverage,
     evaluate_all,
+    split_without_loss,
 )
 
 GROUPS = (("grade", lambda op: op.grade), ("loss", lambda op: op.loss),
@@ -82,12 +84,21 @@ def main(argv: list[str] | None = None) -> int:
     print(table(outs))
     failing = [o for o in outs if o.failures]
     kinds = {"valid beyond 4 sigma": ("position beyond", "heading beyond"),
-             "rest split or off the truth": ("rests detected for", "detected "),
+             "rest split or off the truth": SPLIT_WORDS,
              "fix spanning no single rest": ("not inside one true rest",)}
     print(f"\noperations with a failure: {len(failing)} of {len(outs)}")
     for what, words in kinds.items():
         n_ops = sum(any(any(w in line for w in words) for line in o.failures) for o in outs)
         print(f"  {what}: {n_ops} operations")
+    split = [o for o in outs if any(w in line for line in o.failures for w in SPLIT_WORDS)]
+    twins = [split_without_loss(o) for o in split]
+    print(f"  of the {len(split)} with a rest split or off: {twins.count(False)} by loss alone (the lossless "
+          f"twin is whole), {twins.count(True)} also without loss, {twins.count(None)} had no loss")
+    for o, twin in zip(split, twins, strict=True):
+        if twin is False:
+            print(f"    by loss alone: {o.op.label()}\n      "
+                  + "\n      ".join(line.split("\n")[-1].strip() for line in o.failures
+                                    if any(w in line for w in SPLIT_WORDS)))
     beyond = [(max(r.mahalanobis, abs(r.z_heading)), o, r) for o in outs for r in o.fixes if r.valid
               and not (r.mahalanobis <= SIGMA_BOUND and abs(r.z_heading) <= SIGMA_BOUND)]
     worst = sorted(beyond, key=lambda x: -x[0] if math.isfinite(x[0]) else -math.inf)

@@ -34,6 +34,17 @@ The truth is what was simulated, never the service's own math:
   PipelineSettings.landmarks, sighted at the FIRST rest; "live": Pipeline.add_sighting at a random
   time inside a random rest, seen from that rest.
 
+The pipeline's API and semantics assumed (companion.pipeline, companion.settings):
+    Pipeline(PipelineSettings(gyro_bias_deg_h, accel_bias_mg, landmarks, alt_m, estimate)),
+    .feed(ImuBatch(t_s, omega_b_rad_s, f_b_m_s2)) -> events, .finish() -> events, .state,
+    .add_sighting(Landmark) -> (events, why not | None), taken only in state "collecting"/"fixed";
+    events FixUpdate(fix, final) and SegmentEnded(rest_start_t_s, rest_end_t_s, ..., cause).
+    A configured landmark is a sighting taken at the pipeline's FIRST rest, a live one belongs to
+    the rest it arrives in; a later rest may carry either (turn and displacement integrated, with
+    their uncertainty) or drop it. Nothing here depends on which: the property is on every fix.
+    The grades are configured as a user with the datasheet would: turn-on bias and in-run drift
+    (bias instability as a Gauss-Markov sigma) root-sum-squared (configured_bias).
+
 API:
     draw_operation(seed, *, grade=None, vibration=None, loss=None, sighting=None, rate_hz=100)
         -> Operation (what will happen; kinds may be forced, the rest is drawn from the seed)
@@ -42,6 +53,7 @@ API:
     check_operation(run) -> list[str] (one line per violated property, naming scenario and fix)
     evaluate(case) -> Outcome   all of the above for one case (seed, kinds...), picklable (workers)
     evaluate_all(cases, processes=2) -> list[Outcome]
+    split_without_loss(outcome) -> bool | None   does the lossless twin split its rests too?
     coverage(records) -> dict  (per-axis and chi-square(2) coverage of a list of FixRecords)
 """
 
@@ -722,6 +734,20 @@ def evaluate(case: Case) -> Outcome:
     run = run_operation(sim)
     return Outcome(op, run.fixes, check_operation(run), run.refused, sim.lost / sim.samples,
                    time.perf_counter() - t0)
+
+
+SPLIT_WORDS = ("rests detected for", "detected ")  # check_operation's words for a rest split or off
+
+
+def split_without_loss(outcome: Outcome) -> bool | None:
+    """For an operation whose rests came out split or off the truth: does its lossless twin (the
+    same operation, samples and vibration, nothing lost) too? None if it had no loss to take away.
+    False means the rest was split by loss alone."""
+    op = outcome.op
+    if op.loss == "none":
+        return None
+    twin = evaluate(Case(op.seed, op.grade, op.vibration, "none", op.sighting))
+    return any(w in line for line in twin.failures for w in SPLIT_WORDS)
 
 
 def evaluate_all(cases: list[Case], processes: int = 2) -> list[Outcome]:

@@ -36,6 +36,7 @@ from helpers_operation import (
     LOSSES,
     SIGHTINGS,
     SIGMA_BOUND,
+    SPLIT_WORDS,
     VIBRATIONS,
     Case,
     Phase,
@@ -44,6 +45,7 @@ from helpers_operation import (
     evaluate_all,
     kinematics,
     ride_rows,
+    split_without_loss,
 )
 
 from companion.nav.constants import EARTH_RATE_RAD_S, normal_gravity_m_s2
@@ -71,15 +73,34 @@ def _message(lines: list[str], what: str) -> str:
 
 
 def test_every_valid_fix_lies_within_4_of_its_own_sigmas(outcomes):
-    bad = _lines(outcomes, "sigma: position beyond", "sigma: heading beyond")
-    valid = sum(r.valid for o in outcomes for r in o.fixes)
-    assert valid > 0, "no valid fix at all: the property would hold for nothing"
-    assert not bad, _message(bad, f"of {valid} valid fixes beyond {SIGMA_BOUND:g} sigma")
+    valid = [(o, r) for o in outcomes for r in o.fixes if r.valid]
+    assert valid, "no valid fix at all: the property would hold for nothing"
+    bad = [(o, r) for o, r in valid if not (r.mahalanobis <= SIGMA_BOUND and abs(r.z_heading) <= SIGMA_BOUND)]
+    bad.sort(key=lambda x: -_excess(x[1]))  # worst first
+    lines = [f"{o.op.label()}\n    {r.describe()}" for o, r in bad]
+    ops = len({o.op.seed for o, _ in bad})
+    assert not bad, _message(lines, f"of {len(valid)} valid fixes beyond {SIGMA_BOUND:g} of their sigmas, in "
+                                    f"{ops} of {len(outcomes)} operations, worst first")
+
+
+def _excess(r) -> float:
+    """How far out a fix is, in its own sigmas (position or heading, the larger; unknown: inf)."""
+    worst = max(r.mahalanobis, abs(r.z_heading))
+    return worst if math.isfinite(worst) else math.inf
 
 
 def test_no_rest_is_split_and_every_fix_describes_one_rest(outcomes):
-    bad = _lines(outcomes, "rests detected for", "detected", "not inside one true rest")
-    assert not bad, _message(bad, "rests split, merged or off the truth")
+    """One detected rest per simulated rest, within SPAN_TOLERANCE_S of its span; each failing lossy
+    operation is run again without loss to say whether the loss alone split it."""
+    bad, words = [], (*SPLIT_WORDS, "not inside one true rest")
+    for o in outcomes:
+        lines = [line for line in o.failures if any(w in line for w in words)]
+        if lines:
+            twin = split_without_loss(o)
+            why = {None: "no loss", False: "BY LOSS ALONE (the lossless twin is whole)",
+                   True: "the lossless twin too (not the loss)"}[twin]
+            bad += [f"[{why}] {line}" for line in lines]
+    assert not bad, _message(bad, "rests split, merged or off the truth, or fixes over more than one rest")
 
 
 def test_the_sigmas_of_all_fixes_cover_the_truth_as_often_as_they_claim(outcomes):
@@ -149,3 +170,22 @@ def test_the_generator_draws_every_kind_and_keeps_its_losses():
     assert sim.lost / sim.samples == pytest.approx(sim.op.loss_fraction, abs=0.01)
     steps = np.diff(sim.t_s) * sim.op.rate_hz  # whole sample periods: the kept samples keep their stamps
     assert np.all(steps > 0.5) and np.allclose(steps, np.round(steps), atol=1e-6)
+
+
+def test_the_generator_kinematics_are_sitl_replays_for_a_turn_between_two_rests():
+    """Where sitl_replay.scenario can describe an operation (rest, turn in place, rest), the
+    generator's ideal IMU readings and positions are its trajectory's, sample for sample."""
+    from sitl_replay.scenario import Scenario, trajectory
+
+    op = draw_operation(11)
+    op = type(op)(**{**op.__dict__, "phases": (Phase("rest", 50.0), Phase("turn", 9.0, -118.0),
+                                               Phase("rest", 50.0))})
+    kin = kinematics(op)
+    ref = trajectory(Scenario(op.lat_deg, op.lon_deg, op.alt_m, op.heading_deg, op.roll_deg, op.pitch_deg,
+                              stationary_s=100.0, turns_deg=(-118.0,), turn_duration_s=9.0, boot_s=0.0),
+                     op.rate_hz)
+    assert kin.t_s.shape == ref.t_s.shape
+    np.testing.assert_allclose(kin.omega_b_rad_s, ref.omega_ib_b_rad_s, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(kin.f_b_m_s2, ref.f_b_m_s2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.yaw_rad, ref.yaw_rad, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.lat_rad, ref.lat_rad, rtol=0, atol=1e-15)
