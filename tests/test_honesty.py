@@ -62,10 +62,6 @@ def outcomes():
     return evaluate_all(CI_CASES, processes=2)
 
 
-def _lines(outcomes, *words) -> list[str]:
-    return [line for o in outcomes for line in o.failures if any(w in line for w in words)]
-
-
 def _message(lines: list[str], what: str) -> str:
     head = "\n".join(lines[:SHOWN])
     more = f"\n... and {len(lines) - SHOWN} more" if len(lines) > SHOWN else ""
