@@ -49,8 +49,11 @@ RATE_SAMPLES = 17  # the sample period: the median of the first 16 intervals of 
 SCALAR_BATCH_MAX = 48  # batches up to this size take the per-sample path (no numpy overhead)
 LAZY_TRANSFER_ROWS = 512  # committed rows are handed to SegmentStats in chunks of this size
 # An outage the rest survives: the chance that the means before and after, at rest, disagree by
-# chance and end it anyway (per outage; a false alarm only starts a new rest).
-OUTAGE_FALSE_ALARM = 1e-3
+# chance and end it anyway (per outage; a false alarm only starts a new rest). 1e-3 split 7 of 400
+# simulated operations with outages (the second after an outage is one second of noise against a
+# long mean, and its tail is heavier than the model's): a vehicle that moves turns or tilts by far
+# more than chi-square(6) at 1e-6 lets through (0.1 deg of tilt is 17 mm/s^2 against ~0.02 of noise).
+OUTAGE_FALSE_ALARM = 1e-6
 ARMED_REPORTS_KEPT = 64  # arming reports remembered for the outage tests (live: one a second)
 # Multi-position alignment (companion.nav.multiposition): the earlier rests of a run kept, and how
 # old (IMU seconds between the rests' acquisitions) one may be: the gyro bias must not have moved.
