@@ -20,11 +20,10 @@ from companion.nav.constants import (
     EARTH_RATE_RAD_S,
     STANDARD_GRAVITY_M_S2,
     WGS84_A_M,
-    radii_of_curvature_m,
 )
 from companion.nav.fusion import FusedFix, rest_time_to_sigma_s, solve_fused
 from companion.nav.multiposition import MultiPosition
-from companion.nav.solution import FixSolution, horizontal_metres
+from companion.nav.solution import FixSolution, curvature_noise_m2, too_uncertain_towards, with_position_noise
 from companion.segment import SegmentSummary
 from companion.settings import PipelineSettings
 
@@ -37,6 +36,9 @@ NO_NORTH_RATIO = 0.1
 # |mean gyro| must be within this many 1-sigma (plus 2 % of Omega for scale errors) of Omega.
 EARTH_RATE_CONSISTENCY_SIGMA = 5.0
 CALIBRATED_AWAY_RATIO = 0.5  # below this fraction of Omega: the boot calibration removed it
+# A fix from two or more landmarks is first-order: not valid where its 1-sigma towards a landmark
+# exceeds this share of the distance to it (4 sigma then reach the landmark itself).
+NONLINEAR_FRACTION = 0.25
 # First-order propagation through atan2 holds while the gyro's 1-sigma error is small against its
 # reading; beyond 30 % (17 deg of direction) latitude and heading are reported as unknown (inf).
 LINEAR_LIMIT = 0.3
@@ -87,17 +89,6 @@ def gyro_drift_rad_s(settings: PipelineSettings) -> float:
 def scale_error(ppm: float | None) -> float:
     """A configured 1-sigma scale-factor error as a fraction (unknown -> consumer MEMS)."""
     return (UNKNOWN_SCALE_PPM if ppm is None else ppm) * 1e-6
-
-
-def with_position_noise(sol: FixSolution, cov_ne_m2: np.ndarray) -> FixSolution:
-    """The solution with an independent horizontal position error (north, east, m^2) added to its
-    covariance: sigmas, correlation and ellipse recomputed."""
-    m, n = radii_of_curvature_m(sol.lat_rad)
-    to_rad = np.diag([1.0 / m, 1.0 / (n * math.cos(sol.lat_rad))])
-    cov = sol.cov.copy()
-    cov[:2, :2] += to_rad @ cov_ne_m2 @ to_rad
-    sn, se, corr, ell = horizontal_metres(sol.lat_rad, cov[:2, :2])
-    return sol._replace(cov=cov, sigma_north_m=sn, sigma_east_m=se, corr_north_east=corr, ellipse=ell)
 
 
 def measurement_covariances(summary: SegmentSummary, settings: PipelineSettings,
@@ -297,6 +288,10 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         if cov_d is not None:
             fused = fused._replace(solution=with_position_noise(fused.solution, cov_d))
             carried_var = float(np.max(np.linalg.eigvalsh(cov_d)))
+    if fused is not None and fused.solution.ellipse is not None and fused.landmarks_used:
+        used = [lm for lm in settings.landmarks if lm.name in fused.landmarks_used]
+        fused = fused._replace(solution=with_position_noise(
+            fused.solution, curvature_noise_m2(fused.solution, used)))
     sol = fused.solution if fused is not None else None
     # beyond LINEAR_LIMIT the gyro direction is unknown: a first-order sigma would be far too small
     unknown = not _linear_ok(summary.omega_b_rad_s, cov_w)
@@ -314,6 +309,11 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         if fused.conflicts:
             reasons.extend(fused.conflicts)
             waiting_helps = False
+        if len(fused.landmarks_used) >= 2 and sol.ellipse is not None:
+            used = [lm for lm in settings.landmarks if lm.name in fused.landmarks_used]
+            far = too_uncertain_towards(sol, used, NONLINEAR_FRACTION)
+            if far is not None:
+                reasons.append(far)
         limit = f"max_sigma_m {settings.max_sigma_m:g} m"
         lower_bound = sol.ellipse is None  # no longitude: latitude alone bounds it from below
         horizontal = sol.sigma_north_m if lower_bound else sol.ellipse.major_m

@@ -98,6 +98,64 @@ def attitude_jacobian(omega_b_rad_s, f_b_m_s2, lat_method: str = "atan2") -> np.
     return jac
 
 
+def with_position_noise(sol: FixSolution, cov_ne_m2: np.ndarray) -> FixSolution:
+    """The solution with an independent horizontal position error (north, east, m^2) added to its
+    covariance: sigmas, correlation and ellipse recomputed."""
+    m, n = radii_of_curvature_m(sol.lat_rad)
+    to_rad = np.diag([1.0 / m, 1.0 / (n * math.cos(sol.lat_rad))])
+    cov = sol.cov.copy()
+    cov[:2, :2] += to_rad @ cov_ne_m2 @ to_rad
+    sn, se, corr, ell = horizontal_metres(sol.lat_rad, cov[:2, :2])
+    return sol._replace(cov=cov, sigma_north_m=sn, sigma_east_m=se, corr_north_east=corr, ellipse=ell)
+
+
+def curvature_noise_m2(sol: FixSolution, landmarks: Sequence[Landmark]) -> np.ndarray:
+    """What the straight-line (first-order) ellipse leaves out where the direction seen from a
+    landmark is uncertain: the vehicle then lies on an arc about the landmark (a range, or two
+    bearings: the inscribed-angle circle), and the linearized fix on its tangent. An angle error d
+    at distance r puts the truth r d^2 / 2 off the tangent, towards the landmark; with d ~ N(0, s^2)
+    that is 8 r s^2 at 4 s, so a radial 1-sigma of 2 r s^2 keeps the 4-sigma tail covered (a
+    tactical heading of 3 deg at 4 km: 22 m against a 2 m laser range, where the truth lay 14 of
+    the tangent's sigmas off; a navigation-grade fix: millimetres). s is the fix's own 1-sigma
+    across the line to each landmark, over r. Returns the (north, east) covariance to add."""
+    out = np.zeros((2, 2))
+    for lm in landmarks:
+        r, along, across, pos = _landmark_axes(sol, lm)
+        if not r > 0.0 or not math.isfinite(r):
+            continue
+        s2 = float(across @ pos @ across) / (r * r)
+        out += (2.0 * r * s2) ** 2 * np.outer(along, along)
+    return out
+
+
+def _landmark_axes(sol: FixSolution, lm: Landmark) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Distance (m) from the fix to a landmark, the unit vectors along and across the line (north,
+    east), and the fix's (north, east) covariance in m^2."""
+    m, n = radii_of_curvature_m(sol.lat_rad)
+    scale = np.diag([m, n * math.cos(sol.lat_rad)])
+    pos = scale @ sol.cov[:2, :2] @ scale
+    dn = (lm.lat_rad - sol.lat_rad) * m
+    de = _wrap_pi(lm.lon_rad - sol.lon_rad) * n * math.cos(sol.lat_rad)
+    r = math.hypot(dn, de)
+    along = np.array([dn, de]) / r if r > 0 else np.array([1.0, 0.0])
+    return r, along, np.array([-along[1], along[0]]), pos
+
+
+def too_uncertain_towards(sol: FixSolution, landmarks: Sequence[Landmark], fraction: float) -> str | None:
+    """The first landmark towards which the fix is uncertain by more than ``fraction`` of its
+    distance, in words (None: none). There the lines of position are far from straight over the
+    ellipse and a first-order fix from two or more of them means nothing (one unranged landmark is
+    the ray's case: companion.nav.ray bounds it)."""
+    for lm in landmarks:
+        r, along, _, pos = _landmark_axes(sol, lm)
+        s = math.sqrt(max(float(along @ pos @ along), 0.0))
+        if math.isfinite(r) and not s <= fraction * r:
+            return (f"landmark {lm.name!r} is {r / 1e3:.1f} km away and the fix is uncertain by "
+                    f"{s / 1e3:.1f} km along the line to it: the lines of position are far from "
+                    "straight there, and a straight-line fix cannot be trusted")
+    return None
+
+
 def horizontal_metres(lat_rad: float, cov_lat_lon: np.ndarray) -> tuple[float, float, float, Ellipse]:
     """North/east 1-sigma (m), their correlation and the 1-sigma ellipse from cov of (lat, lon)."""
     m, n = radii_of_curvature_m(lat_rad)
