@@ -515,7 +515,10 @@ def simulate_operation(op: Operation) -> OperationSim:
             lo, hi = rest.t_start_s + 5.0, rest.t_end_s - 5.0
             live.append(LiveSighting(lo + lp.at_fraction * (hi - lo), hi, lm, lp.rest))
     gyro_bias, accel_bias = configured_bias(op.grade)
+    g = imu_grade(op.grade)  # the rest of the datasheet: bias instability, scale factors
     settings = PipelineSettings(gyro_bias_deg_h=gyro_bias, accel_bias_mg=accel_bias,
+                                gyro_bias_instability_deg_h=g.gyro_bias_instability_deg_h,
+                                gyro_scale_ppm=g.gyro_scale_ppm, accel_scale_ppm=g.accel_scale_ppm,
                                 landmarks=tuple(configured), alt_m=op.alt_m, estimate=EstimateSettings())
     keep = kept_mask(op, kin, lossy)
     return OperationSim(op, kin.t_s[keep], omega[keep], f[keep], rests, settings,
