@@ -37,8 +37,9 @@ NO_NORTH_RATIO = 0.1
 EARTH_RATE_CONSISTENCY_SIGMA = 5.0
 CALIBRATED_AWAY_RATIO = 0.5  # below this fraction of Omega: the boot calibration removed it
 # A fix from two or more landmarks is first-order: not valid where its 1-sigma towards a landmark
-# exceeds this share of the distance to it (4 sigma then reach the landmark itself).
-NONLINEAR_FRACTION = 0.25
+# exceeds this share of the distance to it (at 0.25, 4 sigma reached the landmark itself, and two
+# bearings 4 and 7 km away with 1 km of 1-sigma gave a valid fix 13 of its sigmas off).
+NONLINEAR_FRACTION = 0.15
 # First-order propagation through atan2 holds while the gyro's 1-sigma error is small against its
 # reading; beyond 30 % (17 deg of direction) latitude and heading are reported as unknown (inf).
 LINEAR_LIMIT = 0.3

@@ -20,6 +20,7 @@ from companion.nav.constants import radii_of_curvature_m
 from companion.nav.longitude import DEFAULT_MAX_RANGE_M, IllConditionedError, solve_longitude
 
 STATE = ("lat", "lon", "heading", "roll", "pitch")
+CURVATURE_K = 4.0  # radial 1-sigma of a line's curvature over the ellipse, in r s^2 (curvature_noise_m2)
 
 
 class Landmark(NamedTuple):
@@ -110,35 +111,40 @@ def with_position_noise(sol: FixSolution, cov_ne_m2: np.ndarray) -> FixSolution:
 
 
 def curvature_noise_m2(sol: FixSolution, landmarks: Sequence[Landmark]) -> np.ndarray:
-    """What the straight-line (first-order) ellipse leaves out where the direction seen from a
-    landmark is uncertain: the vehicle then lies on an arc about the landmark (a range, or two
-    bearings: the inscribed-angle circle), and the linearized fix on its tangent. An angle error d
-    at distance r puts the truth r d^2 / 2 off the tangent, towards the landmark; with d ~ N(0, s^2)
-    that is 8 r s^2 at 4 s, so a radial 1-sigma of 2 r s^2 keeps the 4-sigma tail covered (a
-    tactical heading of 3 deg at 4 km: 22 m against a 2 m laser range, where the truth lay 14 of
-    the tangent's sigmas off; a navigation-grade fix: millimetres). s is the fix's own 1-sigma
-    across the line to each landmark, over r. Returns the (north, east) covariance to add."""
-    out = np.zeros((2, 2))
-    for lm in landmarks:
-        r, along, across, pos = _landmark_axes(sol, lm)
-        if not r > 0.0 or not math.isfinite(r):
-            continue
-        s2 = float(across @ pos @ across) / (r * r)
-        out += (2.0 * r * s2) ** 2 * np.outer(along, along)
-    return out
-
-
-def _landmark_axes(sol: FixSolution, lm: Landmark) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """Distance (m) from the fix to a landmark, the unit vectors along and across the line (north,
-    east), and the fix's (north, east) covariance in m^2."""
+    """What the straight-line (first-order) ellipse leaves out where the fix is uncertain along a
+    curved locus: a range circle about a ranged landmark (radius r), or the circle through the
+    vehicle and two sighted landmarks on which a common heading error moves their intersection
+    (inscribed angle: its circumradius). The linearized fix lies on the locus's tangent; a
+    distance L along it puts the truth kappa L^2 / 2 off the tangent (kappa = 1 / radius, the
+    most curved locus). With L = u sigma_major, a 1-sigma of K kappa sigma_major^2 across the
+    ellipse makes the truth's distance in the fix's sigmas sqrt(u^2 + (u^2 / 2K)^2): K = 4 keeps
+    it within 4 for u up to 3.7 (K = 2 let a 3.35-sigma heading error out at 4.36; a tactical
+    heading of 3 deg at 4 km: 44 m across against a 2 m laser range, where the truth had lain 14
+    of the tangent's sigmas off; a navigation-grade fix: millimetres). Returns the (north, east)
+    covariance to add, along the ellipse's minor axis."""
     m, n = radii_of_curvature_m(sol.lat_rad)
     scale = np.diag([m, n * math.cos(sol.lat_rad)])
     pos = scale @ sol.cov[:2, :2] @ scale
-    dn = (lm.lat_rad - sol.lat_rad) * m
-    de = _wrap_pi(lm.lon_rad - sol.lon_rad) * n * math.cos(sol.lat_rad)
-    r = math.hypot(dn, de)
-    along = np.array([dn, de]) / r if r > 0 else np.array([1.0, 0.0])
-    return r, along, np.array([-along[1], along[0]]), pos
+    pts = []
+    for lm in landmarks:
+        p = np.array([(lm.lat_rad - sol.lat_rad) * m,
+                      _wrap_pi(lm.lon_rad - sol.lon_rad) * n * math.cos(sol.lat_rad)])
+        if np.all(np.isfinite(p)) and np.hypot(*p) > 0.0:
+            pts.append((p, lm.range_m is not None))
+    kappa = 0.0
+    for k, (p, ranged) in enumerate(pts):
+        if ranged:
+            kappa = max(kappa, 1.0 / float(np.hypot(*p)))
+        for q, _ in pts[k + 1:]:
+            cross = abs(float(p[0] * q[1] - p[1] * q[0]))
+            if cross > 0.0:  # circumradius of (vehicle, p, q): |p| |q| |p - q| / (2 |p x q|)
+                radius = float(np.hypot(*p) * np.hypot(*q) * np.hypot(*(p - q))) / (2.0 * cross)
+                kappa = max(kappa, 1.0 / radius)
+    vals, vecs = np.linalg.eigh(0.5 * (pos + pos.T))
+    if not kappa > 0.0 or not np.all(np.isfinite(vals)):
+        return np.zeros((2, 2))
+    minor = vecs[:, 0]
+    return (CURVATURE_K * kappa * max(float(vals[1]), 0.0)) ** 2 * np.outer(minor, minor)
 
 
 def too_uncertain_towards(sol: FixSolution, landmarks: Sequence[Landmark], fraction: float) -> str | None:
@@ -146,8 +152,16 @@ def too_uncertain_towards(sol: FixSolution, landmarks: Sequence[Landmark], fract
     distance, in words (None: none). There the lines of position are far from straight over the
     ellipse and a first-order fix from two or more of them means nothing (one unranged landmark is
     the ray's case: companion.nav.ray bounds it)."""
+    m, n = radii_of_curvature_m(sol.lat_rad)
+    scale = np.diag([m, n * math.cos(sol.lat_rad)])
+    pos = scale @ sol.cov[:2, :2] @ scale
     for lm in landmarks:
-        r, along, _, pos = _landmark_axes(sol, lm)
+        d = np.array([(lm.lat_rad - sol.lat_rad) * m,
+                      _wrap_pi(lm.lon_rad - sol.lon_rad) * n * math.cos(sol.lat_rad)])
+        r = float(np.hypot(*d))
+        if not r > 0.0:
+            continue
+        along = d / r
         s = math.sqrt(max(float(along @ pos @ along), 0.0))
         if math.isfinite(r) and not s <= fraction * r:
             return (f"landmark {lm.name!r} is {r / 1e3:.1f} km away and the fix is uncertain by "
