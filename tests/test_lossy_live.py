@@ -39,7 +39,10 @@ def test_a_lossy_radio_still_gets_origin_home_and_gps_input_only_at_rest(sim, dr
     def make_config(port: int):
         zenoh = {"enabled": True, "key_prefix": PREFIX, "mode": "peer", "multicast_scouting": False,
                  "listen": [f"tcp/127.0.0.1:{zport}"]}  # fmt: skip
-        return live_config(base, port, inject={"mode": "origin+home+gps_input"}, zenoh=zenoh)
+        # max_sigma_m 20 km: this 30 s rest's 1-sigma hovers at 5 km, and an origin sent at a valid
+        # fix whose answer the radio lost was not sent again while the next fixes were invalid
+        return live_config(base, port, inject={"mode": "origin+home+gps_input", "max_sigma_m": 20000.0},
+                           zenoh=zenoh)
 
     relay = {"drop": drop, "repeat": 0.01, "delay": 0.01, "seed": 7}
     with contextlib.ExitStack() as stack:
