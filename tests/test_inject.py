@@ -769,3 +769,15 @@ def test_horizontal_sigma_is_never_smaller_than_what_is_known():
     assert make_fix(sigma_east_m=None).sigma_horizontal_m == math.inf
     assert make_fix().sigma_horizontal_m == 1230.25
     assert make_fix(ellipse_major_m=1500.0).sigma_horizontal_m == 1500.0
+
+
+@pytest.mark.parametrize(("kind", "words"), [("px4", "PX4 takes home without one"),
+                                             ("ardupilot", "Copter sets home only near an origin"),
+                                             ("", "Copter sets home only near an origin")])
+def test_home_waits_for_the_origin_and_says_why_in_the_autopilots_terms(kind, words):
+    """Issue 19.4: the reason home waits named Copter on a PX4 too."""
+    inj = Injector(InjectSettings(modes=frozenset({"origin", "home"}), origin_wait_s=1e9))
+    inj.autopilot_kind = kind
+    inj.update(make_fix(), True, 50.0, TARGET)
+    reason = inj.outcomes["home"].reason
+    assert reason.startswith("waiting for the origin (") and words in reason

@@ -599,7 +599,9 @@ class Injector:
             self._step_confirmation(out, t, target, "home", mavlink2.MAVLINK_MSG_ID_HOME_POSITION)
             return
         if not self._origin_ready():
-            self._skip(out, t, "home", "waiting for the origin (Copter sets home only near an origin)")
+            self._skip(out, t, "home", "waiting for the origin (" + (
+                "PX4 takes home without one; sent after it, both come from one fix)"
+                if self.autopilot_kind == PX4 else "Copter sets home only near an origin)"))
             return
         why = self._unusable(fix, True, target, need_alt=True)
         if why is not None:
