@@ -18,6 +18,7 @@ rebooted, the sighting is not used and the fix says so in words.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -111,7 +112,7 @@ def carry(held: dict[str, HeldSighting], motion: Motion | None, why_not: str,
     return kept, lost
 
 
-def carried_covariance(held: dict[str, HeldSighting], used: tuple[str, ...]) -> np.ndarray | None:
+def carried_covariance(held: Mapping[str, HeldSighting], used: tuple[str, ...]) -> np.ndarray | None:
     """The displacement covariance (north, east, m^2) the fix's position inherits from the carried
     sightings it used: exact when they all come from one rest (the fix is that rest's position
     moved by the displacement); with sightings from several rests the largest is taken whole, an
@@ -122,7 +123,7 @@ def carried_covariance(held: dict[str, HeldSighting], used: tuple[str, ...]) -> 
     return max(covs, key=lambda c: float(np.trace(c)))
 
 
-def carried_notes(held: dict[str, HeldSighting], used: tuple[str, ...]) -> list[str]:
+def carried_notes(held: Mapping[str, HeldSighting], used: tuple[str, ...]) -> list[str]:
     out = []
     for n in used:
         h = held.get(n)

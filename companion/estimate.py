@@ -248,7 +248,7 @@ def _notes(sol: FixSolution | None, fused: FusedFix | None, carried: Mapping[str
     """The fix's notes: the solver's remarks, how the carried sightings came here, what was left."""
     out = list(sol.problems) if sol is not None and sol.landmark is not None else []
     if carried and fused is not None:
-        out.extend(carried_notes(dict(carried), fused.landmarks_used))
+        out.extend(carried_notes(carried, fused.landmarks_used))
     return out + list(not_used)
 
 
@@ -285,12 +285,12 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
         waiting_helps = False
     carried_var = 0.0
     if fused is not None and carried and fused.solution.ellipse is not None:
-        cov_d = carried_covariance(dict(carried), fused.landmarks_used)
+        cov_d = carried_covariance(carried, fused.landmarks_used)
         if cov_d is not None:
             fused = fused._replace(solution=with_position_noise(fused.solution, cov_d))
             carried_var = float(np.max(np.linalg.eigvalsh(cov_d)))
-    if fused is not None and fused.solution.ellipse is not None and fused.landmarks_used:
-        used = [lm for lm in settings.landmarks if lm.name in fused.landmarks_used]
+    used = [lm for lm in settings.landmarks if fused is not None and lm.name in fused.landmarks_used]
+    if used and fused.solution.ellipse is not None:
         fused = fused._replace(solution=with_position_noise(
             fused.solution, curvature_noise_m2(fused.solution, used)))
     sol = fused.solution if fused is not None else None
@@ -311,7 +311,6 @@ def estimate_fix(summary: SegmentSummary, settings: PipelineSettings, stream: St
             reasons.extend(fused.conflicts)
             waiting_helps = False
         if len(fused.landmarks_used) >= 2 and sol.ellipse is not None:
-            used = [lm for lm in settings.landmarks if lm.name in fused.landmarks_used]
             far = too_uncertain_towards(sol, used, NONLINEAR_FRACTION)
             if far is not None:
                 reasons.append(far)

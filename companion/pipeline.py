@@ -1149,11 +1149,16 @@ class Pipeline:
             return None
         if seg.stats.n < 2 or not seg.held:
             return None
-        held = seg.held
-        if seg.configured and not seg.fixes:  # too short to count as the configured ones' rest
-            configured = set(self.settings.landmarks)
-            held = {n: h for n, h in held.items() if h.landmark not in configured}
-        return Handover(dict(held), seg.stats.summary()) if held else None
+        held = self._own_sightings(seg)
+        return Handover(held, seg.stats.summary()) if held else None
+
+    def _own_sightings(self, seg: _Segment) -> dict[str, HeldSighting]:
+        """The sightings a rest passes on: a stop too short for a fix is not the configured
+        landmarks' rest (they wait for the next one), its own live ones go on."""
+        if not (seg.configured and not seg.fixes):
+            return dict(seg.held)
+        configured = set(self.settings.landmarks)
+        return {n: h for n, h in seg.held.items() if h.landmark not in configured}
 
     def _lose(self, held: dict[str, HeldSighting], why: str) -> None:
         for name in held:
@@ -1227,9 +1232,7 @@ class Pipeline:
             if seg.turn_ref is not None and cause == "motion":  # a rest the next ones can turn from
                 kept = [*run.positions, self._position(stats.summary(), seg, end_t)]
                 run.positions = kept[-MAX_POSITIONS:]
-        if seg.configured and not seg.fixes:  # too short a stop: the configured ones wait for the next
-            configured = set(self.settings.landmarks)
-            seg.held = {n: h for n, h in seg.held.items() if h.landmark not in configured}
+        seg.held = self._own_sightings(seg)
         if cause == "motion":  # the motion that begins here is followed to the next rest
             run.carry = self._departure(run, seg, pending)
         else:

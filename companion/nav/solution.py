@@ -102,12 +102,30 @@ def attitude_jacobian(omega_b_rad_s, f_b_m_s2, lat_method: str = "atan2") -> np.
 def with_position_noise(sol: FixSolution, cov_ne_m2: np.ndarray) -> FixSolution:
     """The solution with an independent horizontal position error (north, east, m^2) added to its
     covariance: sigmas, correlation and ellipse recomputed."""
-    m, n = radii_of_curvature_m(sol.lat_rad)
-    to_rad = np.diag([1.0 / m, 1.0 / (n * math.cos(sol.lat_rad))])
+    to_rad = np.linalg.inv(_metres_per_rad(sol.lat_rad))
     cov = sol.cov.copy()
     cov[:2, :2] += to_rad @ cov_ne_m2 @ to_rad
     sn, se, corr, ell = horizontal_metres(sol.lat_rad, cov[:2, :2])
     return sol._replace(cov=cov, sigma_north_m=sn, sigma_east_m=se, corr_north_east=corr, ellipse=ell)
+
+
+def _metres_per_rad(lat_rad: float) -> np.ndarray:
+    """diag(M, N cos lat): (lat, lon) in rad -> (north, east) in m near lat_rad."""
+    m, n = radii_of_curvature_m(lat_rad)
+    return np.diag([m, n * math.cos(lat_rad)])
+
+
+def _local_ne_m(sol: FixSolution, landmarks: Sequence[Landmark]) -> tuple[np.ndarray, list]:
+    """The fix's (north, east) covariance in m^2, and each landmark with its (north, east) offset
+    from the fix in m (those at a finite, non-zero distance)."""
+    scale = _metres_per_rad(sol.lat_rad)
+    pos = scale @ sol.cov[:2, :2] @ scale
+    out = []
+    for lm in landmarks:
+        d = scale @ np.array([lm.lat_rad - sol.lat_rad, _wrap_pi(lm.lon_rad - sol.lon_rad)])
+        if np.all(np.isfinite(d)) and np.hypot(*d) > 0.0:
+            out.append((lm, d))
+    return pos, out
 
 
 def curvature_noise_m2(sol: FixSolution, landmarks: Sequence[Landmark]) -> np.ndarray:
@@ -122,20 +140,12 @@ def curvature_noise_m2(sol: FixSolution, landmarks: Sequence[Landmark]) -> np.nd
     heading of 3 deg at 4 km: 44 m across against a 2 m laser range, where the truth had lain 14
     of the tangent's sigmas off; a navigation-grade fix: millimetres). Returns the (north, east)
     covariance to add, along the ellipse's minor axis."""
-    m, n = radii_of_curvature_m(sol.lat_rad)
-    scale = np.diag([m, n * math.cos(sol.lat_rad)])
-    pos = scale @ sol.cov[:2, :2] @ scale
-    pts = []
-    for lm in landmarks:
-        p = np.array([(lm.lat_rad - sol.lat_rad) * m,
-                      _wrap_pi(lm.lon_rad - sol.lon_rad) * n * math.cos(sol.lat_rad)])
-        if np.all(np.isfinite(p)) and np.hypot(*p) > 0.0:
-            pts.append((p, lm.range_m is not None))
+    pos, pts = _local_ne_m(sol, landmarks)
     kappa = 0.0
-    for k, (p, ranged) in enumerate(pts):
-        if ranged:
+    for k, (lm, p) in enumerate(pts):
+        if lm.range_m is not None:
             kappa = max(kappa, 1.0 / float(np.hypot(*p)))
-        for q, _ in pts[k + 1:]:
+        for _, q in pts[k + 1:]:
             cross = abs(float(p[0] * q[1] - p[1] * q[0]))
             if cross > 0.0:  # circumradius of (vehicle, p, q): |p| |q| |p - q| / (2 |p x q|)
                 radius = float(np.hypot(*p) * np.hypot(*q) * np.hypot(*(p - q))) / (2.0 * cross)
@@ -152,18 +162,12 @@ def too_uncertain_towards(sol: FixSolution, landmarks: Sequence[Landmark], fract
     distance, in words (None: none). There the lines of position are far from straight over the
     ellipse and a first-order fix from two or more of them means nothing (one unranged landmark is
     the ray's case: companion.nav.ray bounds it)."""
-    m, n = radii_of_curvature_m(sol.lat_rad)
-    scale = np.diag([m, n * math.cos(sol.lat_rad)])
-    pos = scale @ sol.cov[:2, :2] @ scale
-    for lm in landmarks:
-        d = np.array([(lm.lat_rad - sol.lat_rad) * m,
-                      _wrap_pi(lm.lon_rad - sol.lon_rad) * n * math.cos(sol.lat_rad)])
+    pos, pts = _local_ne_m(sol, landmarks)
+    for lm, d in pts:
         r = float(np.hypot(*d))
-        if not r > 0.0:
-            continue
         along = d / r
         s = math.sqrt(max(float(along @ pos @ along), 0.0))
-        if math.isfinite(r) and not s <= fraction * r:
+        if not s <= fraction * r:
             return (f"landmark {lm.name!r} is {r / 1e3:.1f} km away and the fix is uncertain by "
                     f"{s / 1e3:.1f} km along the line to it: the lines of position are far from "
                     "straight there, and a straight-line fix cannot be trusted")
@@ -172,8 +176,7 @@ def too_uncertain_towards(sol: FixSolution, landmarks: Sequence[Landmark], fract
 
 def horizontal_metres(lat_rad: float, cov_lat_lon: np.ndarray) -> tuple[float, float, float, Ellipse]:
     """North/east 1-sigma (m), their correlation and the 1-sigma ellipse from cov of (lat, lon)."""
-    m, n = radii_of_curvature_m(lat_rad)
-    scale = np.diag([m, n * math.cos(lat_rad)])
+    scale = _metres_per_rad(lat_rad)
     c = scale @ cov_lat_lon @ scale
     sn, se = math.sqrt(c[0, 0]), math.sqrt(c[1, 1])
     corr = c[0, 1] / (sn * se) if sn > 0 and se > 0 else 0.0
