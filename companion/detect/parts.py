@@ -190,6 +190,7 @@ class RestStart(NamedTuple):
     s2: list[float]  # first s^2: inflated peak of block variance + deviation, or the noise
     within: list[float]  # within-block noise of y (scatter about a line per block), floored
     floors: list[float]  # NoiseModel.floor at r
+    r_var: list[float] | None = None  # variance of r itself (None: known exactly)
 
 
 class Acquisition:
@@ -258,7 +259,13 @@ class Acquisition:
             return None
         peak = [max(b[1][c] + d[c] for b, d in zip(blocks, dev2, strict=True)) for c in range(6)]
         s2 = [INITIAL_VARIANCE_INFLATION * max(peak[c], within[c]) for c in range(6)]
-        return RestStart(r, s2, within, floors)
+        # r is the mean of only J block means: its variance, the larger of what their scatter
+        # (unbiased, J - 1 dof) and the within-block noise predict, over J. A ring whose oldest
+        # block still holds the end of a braking passes the test above (its means agree within
+        # their noise) yet puts r that far off: the block test must not take that for motion
+        # once the next block arrives (BlockTest.fails adds it to a block mean's variance).
+        r_var = [max(scatter[c] * nb / (nb - 1), noise.kappa * within[c]) / nb for c in range(6)]
+        return RestStart(r, s2, within, floors, r_var)
 
     def skip_many(self, y3: np.ndarray, mu: np.ndarray, var: np.ndarray, var_line: np.ndarray,
                   forced: np.ndarray) -> int:
@@ -435,12 +442,16 @@ class RestReference:
         self.r_col = np.zeros((6, 1))  # r, a and s^2 as columns for the array path
         self.a_col = np.zeros((6, 1))
         self.s2_col = np.full((6, 1), math.inf)
+        # the variance of r itself while r is the settle ring's mean (RestStart.r_var); None
+        # once r comes from this rest's own committed blocks
+        self.r_var: list[float] | None = None
 
     def snapshot(self) -> dict:
         return {
             "pending": list(self.pending), "ring": [x.tolist() for x in self.ring.ordered()],
             "anchor": list(self.anchor), "sums": self.sums, "commits": self.commits,
             "floors": list(self.floors), "r": list(self.r), "s2": list(self.s2), "a": list(self.a),
+            "r_var": self.r_var,
         }
 
     def start(self, rest: RestStart) -> None:
@@ -448,6 +459,7 @@ class RestReference:
         self.anchor = rest.r
         self.floors = rest.floors
         self._set(rest.r, rest.s2)
+        self.r_var = None if rest.r_var is None else list(rest.r_var)
         self.ring.clear()
         self.sums = [[0.0] * 6 for _ in range(3)]
         self.commits = 0
@@ -503,6 +515,7 @@ class RestReference:
         # mean square of y about r: within-block variance + scatter of the block means
         var_y = [max(v / k + sc, fl) for v, sc, fl in zip(sv, scatter, self.floors, strict=True)]
         self._set([a + m for a, m in zip(self.anchor, mean_dm, strict=True)], var_y)
+        self.r_var = None
         if k < MIN_BLOCK_TEST_BLOCKS:
             return None
         inflate = (1.0 + 2.0 * math.sqrt(2.0 / k)) * k / (k - 1)  # unbiased, then margin
@@ -624,6 +637,7 @@ class RestReference:
         cr = int(com.set_r[c])
         if cr >= 0:
             self._set(com.r[cr].tolist(), com.s2[cr].tolist())
+            self.r_var = None
         cab = int(com.set_ab[c])
         return com.a_block[cab].tolist() if cab >= 0 else None
 
@@ -667,12 +681,19 @@ class BlockTest:
         self.prior = (weights, self.within)
 
     def fails(self, mu: list[float], r: list[float], forced: bool,
-              fill_var: list[float] | None = None) -> bool:
+              fill_var: list[float] | None = None, r_var: list[float] | None = None) -> bool:
         """Does the block with these means (and forced flag) end the rest? fill_var: the
-        variance the block's filled samples add to its mean (None: every sample arrived)."""
+        variance the block's filled samples add to its mean (None: every sample arrived);
+        r_var: the variance of r itself (None: r known exactly, RestReference.r_var).
+
+        The statistic is (mu - r)^2 over the variance of the difference, the block mean's
+        (1 / w) plus the fills' plus r's: independent terms add (r from other blocks)."""
         ab = self.weights
         if ab is None:
             return False
+        if r_var is not None:
+            fv = fill_var if fill_var is not None else [0.0] * 6
+            fill_var = [v + u for v, u in zip(fv, r_var, strict=True)]
         if fill_var is None:
             stat = sum((m - rc) ** 2 * a for m, rc, a in zip(mu, r, ab, strict=True))
         else:
@@ -682,7 +703,8 @@ class BlockTest:
 
     def screen_many(self, mu: np.ndarray, com: _Commits) -> np.ndarray:
         """(K,) False where :meth:`fails` surely says no for the K blocks of ``com`` (screened:
-        Python's x ** 2 and x * x may differ in the last bit); forced blocks aside."""
+        Python's x ** 2 and x * x may differ in the last bit); forced blocks aside. The variance
+        of r that fails() may add only lowers its statistic: the screen stays on the safe side."""
         nblk = mu.shape[0]
         ab0 = self.weights
         has_ab = com.ab_from >= 0 if ab0 is None else np.ones(nblk, dtype=bool)

@@ -369,7 +369,7 @@ class StationarityDetector:
             # the fills' share of the block mean: its 1-sigma at most the block mean of Y_sd
             b = self.cfg.block_len
             fill_var = [(v / b) ** 2 for v in fill] if any(fill) else None
-            if self.block_test.fails(mu, self.reference.r, forced, fill_var):
+            if self.block_test.fails(mu, self.reference.r, forced, fill_var, self.reference.r_var):
                 self._enter_motion()
                 return Transition("motion", self.n - 1, self.n - 1)
             weights = self.reference.update(mu, var)
@@ -401,11 +401,33 @@ class StationarityDetector:
     def resume(self) -> None:
         """The stream goes on after a gap of lost samples: the low-pass starts afresh (its window
         would join the two sides), the rest and its statistics are kept, and the next 2M - 2
-        samples only fill the window (no decision, nothing in the blocks)."""
+        samples only fill the window (no decision, nothing in the blocks).
+
+        The block being filled is dropped: its samples before the gap and those after it are no
+        block. Its straight-line fit would take the change of y across the gap for noise, and
+        the acquisition test pools that noise over its J blocks: one such block (6 samples
+        before a 0.36 s gap, 19 after it, in the last second of a braking) tripled its
+        within-block variance, the test passed at q = 41.8 for 42.3 where the lossless stream
+        gave q > 400 at every block end of the braking, and the rest began 3.5 s early with
+        the braking in its mean (bursty loss, seed 2189 of tests/helpers_operation.py). Its
+        samples did pass the per-sample test.
+
+        The settle ring is emptied too: rest is J quiet blocks in a row (settle_s of samples),
+        and a ring across a gap holds blocks from before and after an unobserved stretch in
+        which y kept changing. Two blocks at the bottom of a braking's deceleration and two
+        after a 0.36 s gap, on its way back up, agree within the ride's shake (a V that the
+        blocks missing in the gap would have shown); the rest began 2.5 s before the stop and
+        its first s^2 (2 x the ring's peak) held the last 0.65 m/s^2 of the braking inside the
+        per-sample bound (tests/test_braking_rest.py). At rest the ring is empty anyway; after
+        a gap while moving, rest takes J blocks from the gap's end on, its onset then at most
+        one settle_s plus the gap later than without it."""
         self.lowpass.reset()
         self.fill_lowpass.reset()
         self._fill_left = 0
         self._first_valid = self.n + self._delay
+        self._blk_arrays, self._blk_rows, self._blk_len, self._blk_forced = [], [], 0, False
+        self._blk_fill = [0] * 6
+        self.acquisition.clear()
 
     def restart(self) -> None:
         """Forget the rest: acquire it afresh from the next blocks (the vehicle may have moved
