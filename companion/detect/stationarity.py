@@ -26,13 +26,16 @@ How it decides (all on the IMU's own sample clock; identical for any batch split
   (what the user still calls "at rest": a test that normalises itself would accept any steady
   motion under strong vibration). The within-block noise is the scatter about a straight line
   fitted per block, so a smooth motion (braking, a turn) does not pass for noise. That is the
-  hysteresis: leaving rest takes one sample, entering it takes J quiet blocks.
+  hysteresis: leaving rest takes one sample, entering it takes J quiet blocks, in a row: a gap
+  of lost samples (:meth:`StationarityDetector.resume`) drops the block being filled and the
+  settle ring (y changed unobserved in it; a block or a ring across it passed in a braking).
 * r and s^2 are then refined from the blocks of this rest older than the edge trim (a sliding
   ``reference_s``), so slow drift is followed and the onset of motion never enters them.
 * A second, slower test runs at each block end at rest: the block mean of y against r, scaled by
   the measured scatter of the rest's block means (chi-square 6 dof, same false-alarm probability,
-  inflated by 1 + 2 sqrt(2 / K) for a scatter known from only K blocks). Vibration that the short
-  trapezoid cannot remove (aliased to a few Hz in a 50 Hz stream) averages out over a block, a
+  inflated by 1 + 2 sqrt(2 / K) for a scatter known from only K blocks; while r is still the
+  mean of the J settle blocks, its own variance is added to the block mean's). Vibration that
+  the short trapezoid cannot remove (aliased to a few Hz in a 50 Hz stream) averages out over a block, a
   sustained acceleration does not: the per-sample test stays fast, this one stays sensitive.
   Until the rest has MIN_BLOCK_TEST_BLOCKS blocks of its own, the scatter of the previous rest is
   used, if the within-block noise is no more than PRIOR_NOISE_RATIO times what it was then (same
