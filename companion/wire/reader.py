@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import os
 import queue
+import sys
 import threading
 from collections.abc import Iterable, Iterator
 from contextlib import closing
@@ -165,9 +166,15 @@ class Batch:
         if cached is not None:
             return cached
         k = TABLES.names.index(lay.name)
-        sel = np.flatnonzero(self._tidx == k)
         full = lay.full_len
         out_dtype = decoded_dtype(lay.name)
+        if _use_kernel and _LITTLE_ENDIAN:
+            out = np.empty(int(np.count_nonzero(self._tidx == k)), dtype=out_dtype)
+            _KERNEL.decode(self._buf, self._tidx, k, self._start, self._hlen, self._plen, self._stamp_len,
+                           self._arrival_usec, self._base, full, out)
+            self._decoded[lay.name] = out
+            return out
+        sel = np.flatnonzero(self._tidx == k)
         if sel.size:
             pstart = self._start[sel] + self._hlen[sel]
             # One gather of the whole output row (payload + room for the frame columns, filled
@@ -293,10 +300,13 @@ def _unaligned(buf: np.ndarray, dtype: str) -> np.ndarray:
     return np.ndarray((buf.shape[0] - dt.itemsize + 1,), dtype=dt, buffer=buf, strides=(1,))
 
 
-def _scan(
+def _scan_numpy(
     buf: np.ndarray, n: int, start_min: int, min_start: int, last_end: int, final: bool, stamp: int
 ) -> _ScanResult:
     """Find the accepted frames among buf[start_min:n] (buf zero-padded by _PAD after n).
+
+    The numpy reference of the scan (and the fallback when the compiled kernel is not built);
+    _scan_kernel computes the same in C, tests/test_wire_kernel.py holds the two equal.
 
     min_start: lowest allowed local frame start (room for a tlog stamp); last_end: local end of
     the last accepted footprint before this buffer; final: no more bytes will follow, so frames
@@ -388,6 +398,71 @@ def _scan(
         resume=resume,
         crc_failures=crc_failures,
     )
+
+
+def _scan_kernel(
+    buf: np.ndarray, n: int, start_min: int, min_start: int, last_end: int, final: bool, stamp: int
+) -> _ScanResult:
+    """_scan_numpy in C (companion/wire/_kernel.c): one pass over the bytes, the GIL released."""
+    lo = max(start_min, min_start, 0)
+    st, ti, pl, hl, fl, sg, fs, fe, resume, fails = _KERNEL.scan(buf, n, lo, last_end, final, stamp)
+    i64 = np.int64
+    return _ScanResult(
+        start=np.frombuffer(st, i64),
+        table_index=np.frombuffer(ti, np.int32),
+        payload_len=np.frombuffer(pl, i64),
+        header_len=np.frombuffer(hl, i64),
+        frame_len=np.frombuffer(fl, i64),
+        signed=np.frombuffer(sg, np.bool_),
+        foot_start=np.frombuffer(fs, i64),
+        foot_end=np.frombuffer(fe, i64),
+        resume=resume,
+        crc_failures=fails,
+    )
+
+
+def _load_kernel():
+    """The compiled kernel configured with this dialect's tables, or None when it is not built
+    (an install without a C compiler: setup.py marks the extension optional)."""
+    try:
+        from companion.wire import _kernel
+    except ImportError:
+        return None
+    _kernel.configure(_INDEX16.tobytes(), _FULL_X.tobytes(), _BASE_X.tobytes(), _CRC_EXTRA_X.tobytes())
+    return _kernel
+
+
+_KERNEL = _load_kernel()
+# The kernel's decode writes _pos and _log_usec ('<i8') in the host's byte order.
+_LITTLE_ENDIAN = sys.byteorder == "little"
+# COMPANION_WIRE_KERNEL=numpy forces the numpy reference (benchmarks, tests, a suspected kernel bug).
+_use_kernel = _KERNEL is not None and os.environ.get("COMPANION_WIRE_KERNEL", "").lower() != "numpy"
+
+
+def kernel_available() -> bool:
+    """True when the compiled scan kernel is built and importable."""
+    return _KERNEL is not None
+
+
+def use_kernel(on: bool) -> bool:
+    """Parse with the compiled kernel (True) or the numpy reference (False) from now on, in every
+    thread; returns the previous choice. Asking for the kernel when it is not built raises."""
+    global _use_kernel
+    if on and _KERNEL is None:
+        raise RuntimeError("the compiled tlog kernel is not built (pip install -e . with a C compiler)")
+    prev, _use_kernel = _use_kernel, bool(on)
+    return prev
+
+
+def kernel_in_use() -> bool:
+    return _use_kernel
+
+
+def _scan(
+    buf: np.ndarray, n: int, start_min: int, min_start: int, last_end: int, final: bool, stamp: int
+) -> _ScanResult:
+    scan = _scan_kernel if _use_kernel else _scan_numpy
+    return scan(buf, n, start_min, min_start, last_end, final, stamp)
 
 
 class _Parser:
