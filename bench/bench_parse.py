@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.wire import reader
 from companion.wire.frames import Stream, encode_tlog
 from companion.wire.reader import read_tlog, scan_tlog
 
@@ -75,6 +76,18 @@ def reader_parse(path: Path) -> tuple[float, int, int]:
     arrays, counters = scan_tlog(path, ["HIGHRES_IMU"])
     dt = time.perf_counter() - t0
     return dt, len(arrays["HIGHRES_IMU"]), counters.total_frames
+
+
+KERNEL_NOTE = " (compiled kernel)" if reader.kernel_in_use() else " (numpy: kernel not built or off)"
+
+
+def reference_parse(path: Path) -> tuple[float, int, int]:
+    """reader_parse with the numpy reference instead of the compiled kernel."""
+    prev = reader.use_kernel(False)
+    try:
+        return reader_parse(path)
+    finally:
+        reader.use_kernel(prev)
 
 
 def median_run(fn, path: Path, repeats: int) -> tuple[float, int, int]:
@@ -177,12 +190,20 @@ def main(argv: list[str] | None = None) -> int:
         rd_t, rd_imu, rd_all = median_run(reader_parse, small, args.repeats)
         assert pm_imu == rd_imu and pm_all == rd_all, (pm_imu, rd_imu, pm_all, rd_all)
         rows.append(("pymavlink recv_msg", n_small, pm_t, pm_all / pm_t, 1.0))
-        rows.append(("companion.wire scan_tlog", n_small, rd_t, rd_all / rd_t, pm_t / rd_t))
+        rows.append(("companion.wire scan_tlog" + KERNEL_NOTE, n_small, rd_t, rd_all / rd_t, pm_t / rd_t))
+        if reader.kernel_available():
+            rf_t, _, rf_all = median_run(reference_parse, small, args.repeats)
+            rows.append(("companion.wire, numpy reference", n_small, rf_t, rf_all / rf_t, pm_t / rf_t))
 
         big_t, _, big_all = median_run(reader_parse, big, args.repeats)
         pm_rate = pm_all / pm_t  # pymavlink's rate on the small log, scaled to the big one
         rows.append(("pymavlink (scaled)", n_big, big_all / pm_rate, pm_rate, 1.0))
-        rows.append(("companion.wire scan_tlog", n_big, big_t, big_all / big_t, (big_all / big_t) / pm_rate))
+        rows.append(("companion.wire scan_tlog" + KERNEL_NOTE, n_big, big_t, big_all / big_t,
+                     (big_all / big_t) / pm_rate))
+        if reader.kernel_available():
+            rf_t, _, rf_all = median_run(reference_parse, big, args.repeats)
+            rows.append(("companion.wire, numpy reference", n_big, rf_t, rf_all / rf_t,
+                         (rf_all / rf_t) / pm_rate))
 
         proc_small = run_child("scan", small)
         stream_big = run_child("stream", big)

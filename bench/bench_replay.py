@@ -6,6 +6,8 @@ included) and >= 50x in messages per second on a log of 3 million messages; peak
 replay process must not grow with the log. Medians of --repeats runs.
 With --baseline REV the big log is also replayed by that git revision (a temporary worktree),
 its runs interleaved with this tree's: the lossy-link work must keep the messages/s it found.
+The replays and the reader run with the compiled kernel (companion/wire/_kernel.c, when built) and
+with its numpy reference (COMPANION_WIRE_KERNEL=numpy), interleaved, so the kernel's share shows.
 fasttlogparser (the C++/pybind11 tlog parser on PyPI) parsing the big log in-process is measured
 too when it is importable here, or in the interpreter --fasttlogparser-python names; it compiles
 from source: `pip install scikit-build-core pybind11 numpy`, then
@@ -79,12 +81,18 @@ finally:
 """
 
 
-def replay_process(path: Path, tree: Path | None = None) -> tuple[float, float]:
+REFERENCE = {"COMPANION_WIRE_KERNEL": "numpy"}
+
+
+def replay_process(
+    path: Path, tree: Path | None = None, extra_env: dict | None = None
+) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MB) of `companion replay --json` as a separate process; of the
     companion package in ``tree`` (a checkout) instead of the installed one, if given."""
     cmd = [sys.executable, "-c", _CHILD, "replay", str(path), "--config", str(path.with_suffix(".toml")),
            "--json", "--no-progress"]
     env = ENV if tree is None else {**ENV, "PYTHONPATH": str(tree)}
+    env = {**env, **(extra_env or {})}
     # `python -c` puts the working directory first on sys.path: run the child in the tree it
     # measures, so that the repository's own companion/ never shadows the baseline's.
     cwd = tree if tree is not None else REPO
@@ -103,16 +111,27 @@ def frames_in(path: Path) -> int:
     return sum(len(b) for b in read_tlog(path))
 
 
-def reader_only_s(path: Path) -> float:
+def reader_only_s(path: Path, kernel: bool = True) -> float:
     """In-process seconds of the tlog reader alone (frames found and CRC-checked, the replay's
-    messages decoded): the floor under the whole replay, with no pipeline at all."""
+    messages decoded): the floor under the whole replay, with no pipeline at all; with the
+    compiled kernel or its numpy reference."""
     from companion.replay import WANTED
-    from companion.wire.reader import read_tlog
+    from companion.wire import reader
 
-    t0 = time.perf_counter()
-    for batch in read_tlog(path, names=WANTED):
-        batch.arrays()
-    return time.perf_counter() - t0
+    prev = reader.use_kernel(kernel)
+    try:
+        t0 = time.perf_counter()
+        for batch in reader.read_tlog(path, names=WANTED):
+            batch.arrays()
+        return time.perf_counter() - t0
+    finally:
+        reader.use_kernel(prev)
+
+
+def kernel_built() -> bool:
+    from companion.wire.reader import kernel_available
+
+    return kernel_available()
 
 
 _FTP = """import sys, time
@@ -147,7 +166,12 @@ def main() -> int:
         simulate(big, args.big_samples)
         # the replay processes first, while this process is still small (it forks them)
         replay_process(small)  # warm the bytecode cache (untimed)
-        ours_small = [replay_process(small) for _ in range(args.repeats)]
+        kernel = kernel_built()
+        ours_small, ref_small, ref_big = [], [], []
+        for _ in range(args.repeats):  # kernel and numpy reference interleaved
+            ours_small.append(replay_process(small))
+            if kernel:
+                ref_small.append(replay_process(small, extra_env=REFERENCE))
         base_big: list[tuple[float, float]] = []
         if args.baseline:
             base = Path(tmp) / "baseline"
@@ -163,9 +187,17 @@ def main() -> int:
                 subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base)],
                                check=False)
         else:
-            ours_big = [replay_process(big) for _ in range(args.repeats)]
+            ours_big = []
+            for _ in range(args.repeats):
+                ours_big.append(replay_process(big))
+                if kernel:
+                    ref_big.append(replay_process(big, extra_env=REFERENCE))
         pym = [pymavlink_parse_s(small) for _ in range(args.repeats)]
-        reader_big = [reader_only_s(big) for _ in range(args.repeats)]
+        reader_big, reader_ref = [], []
+        for _ in range(args.repeats):
+            reader_big.append(reader_only_s(big, kernel))
+            if kernel:
+                reader_ref.append(reader_only_s(big, False))
         ftp = [fasttlogparser_parse_s(big, args.fasttlogparser_python) for _ in range(args.repeats)]
         n_small, n_big = frames_in(small), frames_in(big)
         assert all(n == n_small for _, n in pym), "pymavlink and companion.wire disagree on the count"
@@ -182,6 +214,16 @@ def main() -> int:
           f"{big_rate:>10,.0f} {max(m for _, m in ours_big):>8.0f}")
     print(f"{'companion.wire reader alone, in-process (big)':42} {n_big:>10,} {reader_s:>8.2f} "
           f"{n_big / reader_s:>10,.0f} {'':>8}")
+    if kernel:
+        rs, rb, rr = (statistics.median(t for t, _ in ref_small), statistics.median(t for t, _ in ref_big),
+                      statistics.median(reader_ref))
+        print(f"{'  numpy reference: replay (200k log)':42} {n_small:>10,} {rs:>8.2f} {n_small / rs:>10,.0f} "
+              f"{max(m for _, m in ref_small):>8.0f}")
+        print(f"{'  numpy reference: replay (big log)':42} {n_big:>10,} {rb:>8.2f} {n_big / rb:>10,.0f} "
+              f"{max(m for _, m in ref_big):>8.0f}")
+        print(f"{'  numpy reference: reader alone (big)':42} {n_big:>10,} {rr:>8.2f} {n_big / rr:>10,.0f}")
+    else:
+        print("compiled kernel: not built (pip install -e . with a C compiler); all of this is numpy")
     ftp_s = statistics.median(t for t, _ in ftp) if all(ftp) else None
     if ftp_s is not None:
         print(f"{'fasttlogparser parse only, in-process (big)':42} {ftp[0][1]:>10,} {ftp_s:>8.2f} "
@@ -191,6 +233,10 @@ def main() -> int:
     print(f"ratio, 200k log, whole process vs pymavlink parse: {pym_s / small_s:.1f}x (target >= 20x)")
     print(f"ratio, big log, msgs/s vs pymavlink's:             {big_rate / pym_rate:.1f}x (target >= 50x)")
     print(f"ratio, big log, reader alone vs pymavlink's:       {n_big / reader_s / pym_rate:.1f}x")
+    if kernel:
+        print(f"numpy reference instead: {pym_s / rs:.1f}x / {n_big / rb / pym_rate:.1f}x / "
+              f"{n_big / rr / pym_rate:.1f}x; kernel vs reference: replay {rs / small_s:.2f}x / "
+              f"{rb / big_s:.2f}x, reader {rr / reader_s:.2f}x")
     if ftp_s is not None:
         print(f"ratio, big log, whole replay vs fasttlogparser's parse alone: {ftp_s / big_s:.2f}x "
               "(target > 1: the whole replay ahead of the C++ parser)")
