@@ -2,6 +2,11 @@
 
 Every candidate start byte is checked at once (header, length, CRC); only overlapping valid frames
 see a sequential pass, so corruption costs just the damaged frames.
+
+The scan and the row decode have an optional compiled kernel (companion/wire/_kernel.c, built by
+setup.py when a C compiler is there); this module's numpy code is its reference and fallback, the
+two are tested equal (tests/test_wire_kernel.py). COMPANION_WIRE_KERNEL=numpy in the environment,
+or use_kernel(False), forces the numpy path.
 """
 
 from __future__ import annotations
