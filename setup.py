@@ -1,17 +1,16 @@
-"""Only the optional compiled kernel of the tlog reader; everything else is in pyproject.toml.
+"""Only the optional compiled kernels; everything else is in pyproject.toml.
 
-optional=True: without a working C compiler the build warns and goes on, and the reader uses its
-numpy reference (companion/wire/reader.py), which computes the same result.
+companion/wire/_kernel.c: the tlog reader's frame scan and row decode (reference:
+companion/wire/reader.py); companion/detect/_kernel.c: the integer sums of the detector's block
+moments (reference: companion/detect/stats.py). optional=True: without a working C compiler the
+build warns and goes on, and the numpy references, which compute the same results, run instead.
 """
 
 from setuptools import Extension, setup
 
 setup(
     ext_modules=[
-        Extension(
-            "companion.wire._kernel",
-            ["companion/wire/_kernel.c"],
-            optional=True,
-        )
+        Extension("companion.wire._kernel", ["companion/wire/_kernel.c"], optional=True),
+        Extension("companion.detect._kernel", ["companion/detect/_kernel.c"], optional=True),
     ]
 )

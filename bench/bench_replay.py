@@ -7,7 +7,7 @@ replay process must not grow with the log. Medians of --repeats runs.
 With --baseline REV the big log is also replayed by that git revision (a temporary worktree),
 its runs interleaved with this tree's: the lossy-link work must keep the messages/s it found.
 The replays and the reader run with the compiled kernel (companion/wire/_kernel.c, when built) and
-with its numpy reference (COMPANION_WIRE_KERNEL=numpy), interleaved, so the kernel's share shows.
+with its numpy reference (COMPANION_KERNEL=numpy), interleaved, so the kernel's share shows.
 fasttlogparser (the C++/pybind11 tlog parser on PyPI) parsing the big log in-process is measured
 too when it is importable here, or in the interpreter --fasttlogparser-python names; it compiles
 from source: `pip install scikit-build-core pybind11 numpy`, then
@@ -81,7 +81,7 @@ finally:
 """
 
 
-REFERENCE = {"COMPANION_WIRE_KERNEL": "numpy"}
+REFERENCE = {"COMPANION_KERNEL": "numpy"}
 
 
 def replay_process(

@@ -227,13 +227,13 @@ def test_out_of_bounds_requests_are_refused():
 
 
 def test_the_reference_is_selectable_and_the_fallback_works(restore_choice, monkeypatch):
-    env = {**os.environ, "COMPANION_WIRE_KERNEL": "numpy"}
+    env = {**os.environ, "COMPANION_KERNEL": "numpy"}
     code = "from companion.wire import reader; print(reader.kernel_in_use())"
     got = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True, text=True)
     assert got.stdout.strip() == "False", got.stderr
     # Without the kernel (an install without a compiler) the numpy path parses and decodes alone.
-    monkeypatch.setattr(reader, "_KERNEL", None)
-    monkeypatch.setattr(reader, "_use_kernel", False)
+    monkeypatch.setattr(reader._K, "module", None)
+    monkeypatch.setattr(reader._K, "on", False)
     with pytest.raises(RuntimeError):
         reader.use_kernel(True)
     (batch,) = [b for b in read_tlog(io.BytesIO(TLOG)) if len(b)]

@@ -12,6 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion._kernels import Kernel
+
 # Fixed-point quanta (powers of two, so scaling is exact) and clip limits. With at most
 # MAX_HALF_WINDOW samples per boxcar, |trapezoid sum| <= M^2 * 2^38 <= 2^60 fits int64 with room
 # for differences. 2.3e-10 rad/s and 9.3e-10 m/s^2 are ~1e4 below a navigation-grade IMU's noise.
@@ -199,8 +201,10 @@ class _ManyMoments(NamedTuple):
     y_max: np.ndarray
 
 
-def _moments_many(y_blocks: np.ndarray, line: bool) -> _ManyMoments | None:
-    """:func:`block_moments_many`, plus each block's y range; the line fit only if ``line``."""
+def _block_sums_numpy(y_blocks: np.ndarray, line: bool) -> tuple | None:
+    """The integer part of :func:`_moments_many`: (y0, y_min, y_max, shift, s1, s2, sk), each
+    (6, K) int64, sk None unless ``line``; None when some |y| >= 2^52. The reference of the
+    compiled companion/detect/_kernel.c (tests/test_detect_kernel.py holds the two equal)."""
     b = y_blocks.shape[2]
     y0 = y_blocks[:, :, 0]
     y_max = y_blocks.max(axis=2)
@@ -215,6 +219,30 @@ def _moments_many(y_blocks: np.ndarray, line: bool) -> _ManyMoments | None:
         z >>= sh[:, :, None]
     s1 = z.sum(axis=2)
     s2 = np.einsum("ckb,ckb->ck", z, z)
+    sk = z @ np.arange(b, dtype=np.int64) if line else None
+    return y0, y_min, y_max, sh, s1, s2, sk
+
+
+def _block_sums_kernel(y_blocks: np.ndarray, line: bool) -> tuple | None:
+    """_block_sums_numpy in C: two passes over each block, no temporaries."""
+    got = KERNEL.module.block_sums(y_blocks, line)
+    if got is None:
+        return None
+    shape = y_blocks.shape[:2]
+    y0, y_min, y_max, sh, s1, s2, sk = (np.frombuffer(a, np.int64).reshape(shape) for a in got)
+    return y0, y_min, y_max, sh, s1, s2, sk if line else None
+
+
+KERNEL = Kernel("companion.detect._kernel")
+
+
+def _moments_many(y_blocks: np.ndarray, line: bool) -> _ManyMoments | None:
+    """:func:`block_moments_many`, plus each block's y range; the line fit only if ``line``."""
+    b = y_blocks.shape[2]
+    sums = (_block_sums_kernel if KERNEL.on else _block_sums_numpy)(y_blocks, line)
+    if sums is None:
+        return None
+    y0, y_min, y_max, sh, s1, s2, sk = sums
     # mean = (y0 b + s1 2^sh) / b without the (possibly > 2^63) numerator: q + rem / b
     q1 = s1 // b
     rp = (s1 - q1 * b) << sh
@@ -225,7 +253,6 @@ def _moments_many(y_blocks: np.ndarray, line: bool) -> _ManyMoments | None:
     var = np.ldexp(_round_div(syy // b2, syy % b2, b2), 2 * sh)
     var_line = None
     if line:
-        sk = z @ np.arange(b, dtype=np.int64)
         k1 = b * (b - 1) // 2
         k2 = (b - 1) * b * (2 * b - 1) // 6
         sxx = b * k2 - k1 * k1

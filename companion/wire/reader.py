@@ -5,7 +5,7 @@ see a sequential pass, so corruption costs just the damaged frames.
 
 The scan and the row decode have an optional compiled kernel (companion/wire/_kernel.c, built by
 setup.py when a C compiler is there); this module's numpy code is its reference and fallback, the
-two are tested equal (tests/test_wire_kernel.py). COMPANION_WIRE_KERNEL=numpy in the environment,
+two are tested equal (tests/test_wire_kernel.py). COMPANION_KERNEL=numpy in the environment,
 or use_kernel(False), forces the numpy path.
 """
 
@@ -25,6 +25,7 @@ from typing import BinaryIO
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from companion._kernels import Kernel
 from companion.wire.frames import (
     CRC_LEN,
     HEADER_LEN_V1,
@@ -173,7 +174,7 @@ class Batch:
         k = TABLES.names.index(lay.name)
         full = lay.full_len
         out_dtype = decoded_dtype(lay.name)
-        if _use_kernel and _LITTLE_ENDIAN:
+        if _K.on and _LITTLE_ENDIAN:
             out = np.empty(int(np.count_nonzero(self._tidx == k)), dtype=out_dtype)
             _KERNEL.decode(self._buf, self._tidx, k, self._start, self._hlen, self._plen, self._stamp_len,
                            self._arrival_usec, self._base, full, out)
@@ -426,47 +427,33 @@ def _scan_kernel(
     )
 
 
-def _load_kernel():
-    """The compiled kernel configured with this dialect's tables, or None when it is not built
-    (an install without a C compiler: setup.py marks the extension optional)."""
-    try:
-        from companion.wire import _kernel
-    except ImportError:
-        return None
-    _kernel.configure(_INDEX16.tobytes(), _FULL_X.tobytes(), _BASE_X.tobytes(), _CRC_EXTRA_X.tobytes())
-    return _kernel
-
-
-_KERNEL = _load_kernel()
+_K = Kernel("companion.wire._kernel")
+if _K.module is not None:
+    _K.module.configure(_INDEX16.tobytes(), _FULL_X.tobytes(), _BASE_X.tobytes(), _CRC_EXTRA_X.tobytes())
+_KERNEL = _K.module
 # The kernel's decode writes _pos and _log_usec ('<i8') in the host's byte order.
 _LITTLE_ENDIAN = sys.byteorder == "little"
-# COMPANION_WIRE_KERNEL=numpy forces the numpy reference (benchmarks, tests, a suspected kernel bug).
-_use_kernel = _KERNEL is not None and os.environ.get("COMPANION_WIRE_KERNEL", "").lower() != "numpy"
 
 
 def kernel_available() -> bool:
     """True when the compiled scan kernel is built and importable."""
-    return _KERNEL is not None
+    return _K.available
 
 
 def use_kernel(on: bool) -> bool:
     """Parse with the compiled kernel (True) or the numpy reference (False) from now on, in every
     thread; returns the previous choice. Asking for the kernel when it is not built raises."""
-    global _use_kernel
-    if on and _KERNEL is None:
-        raise RuntimeError("the compiled tlog kernel is not built (pip install -e . with a C compiler)")
-    prev, _use_kernel = _use_kernel, bool(on)
-    return prev
+    return _K.use(on)
 
 
 def kernel_in_use() -> bool:
-    return _use_kernel
+    return _K.on
 
 
 def _scan(
     buf: np.ndarray, n: int, start_min: int, min_start: int, last_end: int, final: bool, stamp: int
 ) -> _ScanResult:
-    scan = _scan_kernel if _use_kernel else _scan_numpy
+    scan = _scan_kernel if _K.on else _scan_numpy
     return scan(buf, n, start_min, min_start, last_end, final, stamp)
 
 
