@@ -6,8 +6,9 @@ included) and >= 50x in messages per second on a log of 3 million messages; peak
 replay process must not grow with the log. Medians of --repeats runs.
 With --baseline REV the big log is also replayed by that git revision (a temporary worktree),
 its runs interleaved with this tree's: the lossy-link work must keep the messages/s it found.
-The replays and the reader run with the compiled kernel (companion/wire/_kernel.c, when built) and
-with its numpy reference (COMPANION_KERNEL=numpy), interleaved, so the kernel's share shows.
+The replays and the reader run with the compiled kernels (companion/wire/_kernel.c and
+companion/detect/_kernel.c, when built) and with their numpy references (COMPANION_KERNEL=numpy),
+interleaved, so the kernels' share shows.
 fasttlogparser (the C++/pybind11 tlog parser on PyPI) parsing the big log in-process is measured
 too when it is importable here, or in the interpreter --fasttlogparser-python names; it compiles
 from source: `pip install scikit-build-core pybind11 numpy`, then
