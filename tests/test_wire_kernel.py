@@ -11,8 +11,10 @@ from __future__ import annotations
 import io
 import itertools
 import os
+import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +35,17 @@ REAL_LOGS = [ROOT / "tests" / "data" / "arducopter_flight.tlog",
 needs_kernel = pytest.mark.skipif(
     not reader.kernel_available(), reason="the compiled kernel is not built (no C compiler at install)"
 )
+
+
+@pytest.mark.skipif(shutil.which(sysconfig.get_config_var("CC").split()[0] if sysconfig.get_config_var("CC")
+                               else "cc") is None, reason="no C compiler here")
+def test_the_kernels_are_built_where_a_compiler_is():
+    """With a C compiler, pip install -e . builds both kernels (setup.py, optional=True). Without
+    this, a build that failed quietly would only show as skipped kernel tests and a slow replay."""
+    from companion.detect import stats
+
+    assert reader.kernel_available(), "companion/wire/_kernel.c did not build: see pip install -v -e ."
+    assert stats.KERNEL.available, "companion/detect/_kernel.c did not build: see pip install -v -e ."
 
 
 @pytest.fixture
