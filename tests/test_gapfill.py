@@ -352,3 +352,54 @@ def test_fills_in_the_context_of_a_gap_are_not_taken_as_data(seed):
     assert z.shape[0] > 900 and closed_full > 0  # the path of the docstring was taken
     assert float(np.abs(z).max()) < 8.0
     assert float(np.sqrt(np.mean(z * z))) < 1.2
+
+
+def four_tones(n: int, seed: int):
+    """Engine tones at 37, 39, 41 and 43 Hz on a constant (the beat of close tones is what an AR
+    model extrapolates worst), white noise of 0.3 % of their amplitude: (t, x, noise sd (6,))."""
+    rng = np.random.default_rng(seed)
+    t = 10.0 + np.arange(n) / RATE_HZ
+    amp = np.array([2.6e-3, 2.6e-3, 0.9e-3, 0.25, 0.25, 0.5])
+    x = np.array([7e-5, -3e-5, 2e-5, 0.1, -0.2, -9.8]) + sum(
+        amp * np.sin(2.0 * np.pi * hz * t[:, None] + rng.uniform(0.0, 2.0 * np.pi, 6))
+        for hz in (37.0, 39.0, 41.0, 43.0))
+    noise = 3e-3 * amp
+    return t, x + noise * rng.standard_normal((n, 6)), noise
+
+
+# (start, length) of the lost runs. A: the cluster holds 105 samples, 30 real after its last run,
+# when 29 more are lost; B: only 8 real after the run before (4 lost), so it cannot close first.
+# Either way the old filler closed the cluster at CLUSTER_MAX with the one real sample after the
+# 29: their mean 7-17 of a sample's noise off (at 5 % bursty loss under vibration such a fill
+# moved a rest's heading 2 of its sigmas).
+@pytest.mark.parametrize("runs", [((1000, 11), (1019, 45), (1069, 6), (1105, 29)),
+                                  ((1000, 11), (1019, 45), (1069, 6), (1100, 4), (1112, 29))])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_full_cluster_is_not_filled_with_one_sample_after_its_last_run(runs, seed):
+    """Every lost run gets AR_ORDER real samples after it: the 29 fills of the last run have a
+    mean within 1.5 of a sample's noise of the truth (0.2-0.6 seen), and each fill lies within
+    4.5 of its own sigma. In A the held cluster goes out as soon as the 29 are seen lost."""
+    t, x, noise = four_tones(1400, seed)
+    keep = np.ones(1400, bool)
+    for a, k in runs:
+        keep[a:a + k] = False
+    g = GapFiller(1.0 / RATE_HZ)
+    outs = [g.push(float(t[i]), x[i])[0] for i in np.flatnonzero(keep)]
+    outs.append(g.flush())
+    rows = [r for out in outs for r in out]
+    tm = np.array([r[0] for r in rows])
+    xm = np.array([r[1] for r in rows])
+    real = np.array([r[2] for r in rows], dtype=bool)
+    assert tm.shape[0] == 1400 and not g.pending_t
+    idx = np.rint((tm - 10.0) * RATE_HZ).astype(int)
+    err = xm - x[idx]
+    a, k = runs[-1]
+    last = (idx >= a) & (idx < a + k)
+    assert np.all(np.abs(err[last].mean(axis=0)) <= 1.5 * noise), err[last].mean(axis=0) / noise
+    sd = g.take_fill_sd(int(np.count_nonzero(~real)))
+    assert float(np.abs(err[~real] / sd).max()) < 4.5
+    if len(runs) == 4:  # A: released by the first sample after the 29 (its index: a + k)
+        after = np.flatnonzero(keep)
+        released = [after[i] for i, out in enumerate(outs[:-1])
+                    if any(r[0] > 10.0 + 1000 / RATE_HZ for r in out)]
+        assert released[0] == a + k

@@ -130,16 +130,24 @@ def test_a_quiet_rest_through_bursty_loss_stays_one_rest():
         assert rests[0].used_end_t_s - rests[0].used_start_t_s > 295.0
 
 
-def shifts(kind: str, fraction: float, masks: range) -> np.ndarray:
-    """(latitude, heading) of the lossy fixes of one vibrating 150 s rest minus the intact fix's,
-    in the intact fix's sigmas, one row per loss pattern; each lossy rest spans the intact one."""
+def lossy_fixes(kind: str, fraction: float, masks: range):
+    """The intact fix of one vibrating 150 s rest and its lossy fixes, one per loss pattern; each
+    lossy rest spans the intact one."""
     t, w, f, _, _ = rest(5, 150.0)
     st = settings()
     ref = main_fix(replay(st, t, w, f, np.ones(t.shape[0], bool)))
-    rows = []
-    for k in masks:
-        fix = main_fix(replay(st, t, w, f, kept(t.shape[0], kind, fraction, k)))
+    fixes = [main_fix(replay(st, t, w, f, kept(t.shape[0], kind, fraction, k))) for k in masks]
+    for fix in fixes:
         assert abs(fix.t_end_s - fix.t_start_s - (ref.t_end_s - ref.t_start_s)) < 1.0
+    return ref, fixes
+
+
+def shifts(kind: str, fraction: float, masks: range) -> np.ndarray:
+    """(latitude, heading) of the lossy fixes (:func:`lossy_fixes`) minus the intact fix's, in the
+    intact fix's sigmas, one row per loss pattern."""
+    ref, fixes = lossy_fixes(kind, fraction, masks)
+    rows = []
+    for fix in fixes:
         turn_deg = (fix.heading_deg - ref.heading_deg + 180.0) % 360.0 - 180.0
         rows.append(((fix.lat_deg - ref.lat_deg) / ref.sigma_lat_deg, turn_deg / ref.sigma_heading_deg))
     return np.asarray(rows)
@@ -158,6 +166,25 @@ def test_two_percent_lost_at_random_keeps_the_intact_fix():
     rms shift within 0.35 of the intact fix's sigma, none beyond 0.75 (0.57 the largest seen)."""
     d = shifts("random", 0.02, range(520, 532))
     assert np.all(np.sqrt((d**2).mean(axis=0)) <= 0.35) and np.all(np.abs(d) <= 0.75), d
+
+
+def test_bursty_loss_under_vibration_keeps_the_intact_fix():
+    """Gilbert-Elliott, 5 % lost in bursts of 20 on average, 20 patterns of one vibrating rest
+    (70-100 runs each, 2-14 of them too long to fill and bridged). 5 % of the data are worth
+    sqrt(0.05 / 0.95) = 0.23 of a sigma, the fills' mean errors (about 1.4 times the noise of the
+    samples they replace) and the tapers at the bridges add some: rms latitude and heading shifts
+    within 0.5 of the intact fix's sigmas, none beyond 1.0 (0.25 and 0.30 rms, 0.44 and 0.81 the
+    largest seen), and the heading's sigma within 0.7-1.3 of the intact one's (0.78-1.04: the
+    pieces' scatter has other blocks and fewer degrees of freedom). Before a full cluster of gaps
+    waited for AR_ORDER samples after its last run, one fill of 29 moved a heading 1.97 of the
+    intact sigmas and its block scatter made the lossy sigma 2.5 times the intact one's."""
+    ref, fixes = lossy_fixes("bursty", 0.05, range(600, 620))
+    d = np.asarray([((x.lat_deg - ref.lat_deg) / ref.sigma_lat_deg,
+                     ((x.heading_deg - ref.heading_deg + 180.0) % 360.0 - 180.0) / ref.sigma_heading_deg)
+                    for x in fixes])
+    assert np.all(np.sqrt((d**2).mean(axis=0)) <= 0.5) and np.all(np.abs(d) <= 1.0), d
+    ratio = np.array([x.sigma_heading_deg / ref.sigma_heading_deg for x in fixes])
+    assert np.all((ratio >= 0.7) & (ratio <= 1.3)), ratio
 
 
 def test_a_long_run_of_fills_has_the_level_error_of_the_samples_it_replaces():

@@ -34,7 +34,13 @@ import numpy as np
 
 AR_ORDER = 12  # p: up to 5 sinusoids (engine fundamental and harmonics) plus the constant
 FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
-CLUSTER_MAX = 128  # samples held at most before a cluster of gaps is filled with what there is
+# A cluster of gaps is filled once it holds CLUSTER_MAX samples and AR_ORDER real ones arrived
+# after its last lost run, or when a new run would make it longer (the run then begins the next
+# cluster); with what there is at 2 CLUSTER_MAX. Filled with one real sample after its last run
+# (5 % bursty loss under 37-43 Hz tones: 29 lost after 105 held), fills stood up to 5e-3 rad/s
+# off, their honest sd large, and the segment mean took them as the stream: the heading of a
+# 150 s rest 2.0 of the intact fix's sigmas off, its sigma 2.5 times the intact one's.
+CLUSTER_MAX = 128
 # The model is fitted on FIT_S of the stream before the gap, and again when older than REFIT_S.
 # At 2 s and 1 s, the first fills of a rest came from a model fitted on the braking before it:
 # errors of 4 times a navigation gyro's noise in the first used second (1.3 with these), and a
@@ -242,6 +248,9 @@ class GapFiller:
             self.unfilled_gaps += 1
             self._close(out)
             return out, k
+        if k and self.pending_t and self.real_run >= self.order and len(self.pending_t) + k >= CLUSTER_MAX:
+            self._close(out)  # the held cluster is complete: this run begins the next one
+            self._can_fill()  # its model refitted when due, as for any run that begins a cluster
         if k and not self.pending_t:
             self.pending_linear = self.coef is None
         x = np.asarray(x, dtype=np.float64)
@@ -260,7 +269,9 @@ class GapFiller:
         self.pending_x.append(x)
         self.pending_real.append(True)
         self.real_run += 1
-        if self.real_run >= self.need_after or len(self.pending_t) >= CLUSTER_MAX:
+        held = len(self.pending_t)
+        if (self.real_run >= self.need_after or (held >= CLUSTER_MAX and self.real_run >= self.order)
+                or held >= 2 * CLUSTER_MAX):
             self._close(out)
         return out, None
 
