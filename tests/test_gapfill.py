@@ -10,7 +10,7 @@ from helpers_operation import _high_passed
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.stream.gapfill import GapFiller, fit_ar, interpolate
+from companion.stream.gapfill import CLUSTER_MAX, GapFiller, fit_ar, interpolate
 
 RATE_HZ = 200.0
 
@@ -368,23 +368,28 @@ def four_tones(n: int, seed: int):
 
 
 # (start, length) of the lost runs. A: the cluster holds 105 samples, 30 real after its last run,
-# when 29 more are lost; B: only 8 real after the run before (4 lost), so it cannot close first.
-# Either way the old filler closed the cluster at CLUSTER_MAX with the one real sample after the
-# 29: their mean 7-17 of a sample's noise off (at 5 % bursty loss under vibration such a fill
-# moved a rest's heading 2 of its sigmas).
+# when 29 more are lost; B: only 8 real between a run of 4 and the 29, the last run of 12 that
+# arrived is the 25 after the 6. Either way the old filler closed the cluster at CLUSTER_MAX with
+# the one real sample after the 29: their mean 7-17 of a sample's noise off (at 5 % bursty loss
+# under vibration such a fill moved a rest's heading 2 of its sigmas).
 @pytest.mark.parametrize("runs", [((1000, 11), (1019, 45), (1069, 6), (1105, 29)),
                                   ((1000, 11), (1019, 45), (1069, 6), (1100, 4), (1112, 29))])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_full_cluster_is_not_filled_with_one_sample_after_its_last_run(runs, seed):
     """Every lost run gets AR_ORDER real samples after it: the 29 fills of the last run have a
     mean within 1.5 of a sample's noise of the truth (0.2-0.6 seen), and each fill lies within
-    4.5 of its own sigma. In A the held cluster goes out as soon as the 29 are seen lost."""
+    4.5 of its own sigma. In A the held cluster goes out as soon as the 29 are seen lost, and
+    no cluster is held longer than CLUSTER_MAX plus the run that overfilled it."""
     t, x, noise = four_tones(1400, seed)
     keep = np.ones(1400, bool)
     for a, k in runs:
         keep[a:a + k] = False
     g = GapFiller(1.0 / RATE_HZ)
-    outs = [g.push(float(t[i]), x[i])[0] for i in np.flatnonzero(keep)]
+    outs, held = [], 0
+    for i in np.flatnonzero(keep):
+        outs.append(g.push(float(t[i]), x[i])[0])
+        held = max(held, len(g.pending_t))
+    assert held <= CLUSTER_MAX + runs[-1][1]
     outs.append(g.flush())
     rows = [r for out in outs for r in out]
     tm = np.array([r[0] for r in rows])

@@ -22,7 +22,8 @@ State (:class:`GapFiller`): the last samples out (real and filled, for the model
 context before a gap), the model and how many samples ago it was fitted, and the open cluster
 (the samples after a gap, held until as many consecutive ones arrived as were lost, at least
 AR_ORDER and at most LEVEL_MAX, so that the fill sees both sides and its level is known from as
-many samples as it replaces). :meth:`GapFiller.push` is the reference; :meth:`GapFiller.feed` passes gap-free
+many samples as it replaces; once CLUSTER_MAX are held, those up to its last run of AR_ORDER
+real ones go out). :meth:`GapFiller.push` is the reference; :meth:`GapFiller.feed` passes gap-free
 stretches through at once and gives the same output for any batch split.
 """
 
@@ -34,12 +35,14 @@ import numpy as np
 
 AR_ORDER = 12  # p: up to 5 sinusoids (engine fundamental and harmonics) plus the constant
 FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
-# A cluster of gaps is filled once it holds CLUSTER_MAX samples and AR_ORDER real ones arrived
-# after its last lost run, or when a new run would make it longer (the run then begins the next
-# cluster); with what there is at 2 CLUSTER_MAX. Filled with one real sample after its last run
-# (5 % bursty loss under 37-43 Hz tones: 29 lost after 105 held), fills stood up to 5e-3 rad/s
-# off, their honest sd large, and the segment mean took them as the stream: the heading of a
-# 150 s rest 2.0 of the intact fix's sigmas off, its sigma 2.5 times the intact one's.
+# Samples held at most before a cluster of gaps is filled: up to the end of its last run of
+# AR_ORDER real samples after a lost one (the rest stays held, a cluster of its own), with what
+# there is when it has none. Filled as a whole with the one real sample after its last run (5 %
+# bursty loss under 37-43 Hz tones: 29 lost after 105 held), fills stood up to 5e-3 rad/s off,
+# their honest sd large, and the segment mean took them as the stream: the heading of a 150 s
+# rest 2.0 of the intact fix's sigmas off, its sigma 2.5 times the intact one's. (Holding such a
+# cluster until AR_ORDER more arrived instead made clusters of 1.5 s at 100 Hz whose fills saw a
+# start of motion: a rest split before its end.)
 CLUSTER_MAX = 128
 # The model is fitted on FIT_S of the stream before the gap, and again when older than REFIT_S.
 # At 2 s and 1 s, the first fills of a rest came from a model fitted on the braking before it:
@@ -248,9 +251,6 @@ class GapFiller:
             self.unfilled_gaps += 1
             self._close(out)
             return out, k
-        if k and self.pending_t and self.real_run >= self.order and len(self.pending_t) + k >= CLUSTER_MAX:
-            self._close(out)  # the held cluster is complete: this run begins the next one
-            self._can_fill()  # its model refitted when due, as for any run that begins a cluster
         if k and not self.pending_t:
             self.pending_linear = self.coef is None
         x = np.asarray(x, dtype=np.float64)
@@ -269,11 +269,23 @@ class GapFiller:
         self.pending_x.append(x)
         self.pending_real.append(True)
         self.real_run += 1
-        held = len(self.pending_t)
-        if (self.real_run >= self.need_after or (held >= CLUSTER_MAX and self.real_run >= self.order)
-                or held >= 2 * CLUSTER_MAX):
+        if self.real_run >= self.need_after:
             self._close(out)
+        elif len(self.pending_t) >= CLUSTER_MAX:
+            self._close(out, self._complete_part())
         return out, None
+
+    def _complete_part(self) -> int | None:
+        """How many held samples end with the cluster's last run of AR_ORDER real samples after a
+        lost one (None: all of them; when there is no such run, all with what there is)."""
+        if self.real_run >= self.order:
+            return None
+        real = np.array(self.pending_real)
+        p = self.order
+        for m in (np.flatnonzero(real[:-1] & ~real[1:]) + 1)[::-1].tolist():  # a run begins at m
+            if m >= p and real[m - p:m].all():
+                return m
+        return None
 
     def flush(self) -> list:
         """End of the stream: fill what is held with what there is."""
@@ -281,11 +293,15 @@ class GapFiller:
         self._close(out)
         return out
 
-    def _close(self, out: list) -> None:
+    def _close(self, out: list, upto: int | None = None) -> None:
+        """Fill the held samples and send them out; only the first ``upto`` of them (the rest
+        stays held) when given."""
         if not self.pending_t:
             return
-        xs = np.array(self.pending_x)
-        real = np.array(self.pending_real)
+        m = len(self.pending_t) if upto is None else upto
+        xs = np.array(self.pending_x[:m])
+        real = np.array(self.pending_real[:m])
+        need = self.need_after if upto is None else _need_after(real, self.order)
         # The context before the cluster may hold fills of the cluster before it: unknowns here
         # too (solved again with this cluster, their new values not emitted), never exact data,
         # so that their errors enter this cluster's sd. A cluster closed at CLUSTER_MAX with one
@@ -293,14 +309,14 @@ class GapFiller:
         # taken as exact context, put the next cluster's first fill 65 of its sigmas off (18 %
         # random loss, broadband vibration: a false block-test alarm split the rest).
         hist, hist_real = self.history, self.history_real
-        n_ctx = min(max(self.order, min(self.need_after, self.context)), hist.shape[0])
+        n_ctx = min(max(self.order, min(need, self.context)), hist.shape[0])
         avail = min(self.context, hist.shape[0])  # rows since the last cut
         fills = np.flatnonzero(~hist_real[hist.shape[0] - n_ctx:])
         if fills.size:  # reach back so that the oldest fill in the context has `order` rows before it
             n_ctx = min(avail, max(n_ctx, n_ctx - int(fills[0]) + self.order))
         ctx = hist[hist.shape[0] - n_ctx:]  # not across a cut
         ctx_fill = ~hist_real[hist.shape[0] - n_ctx:]
-        t = np.array(self.pending_t)
+        t = np.array(self.pending_t[:m])
         with np.errstate(all="ignore"):  # readings beyond any sensor's range may overflow
             sd = None
             if self.pending_linear:  # no model yet: straight lines between the neighbours
@@ -321,9 +337,12 @@ class GapFiller:
         self.fill_sd.extend(sd[~real])
         xs = filled
         self.filled += int(np.count_nonzero(~real))
-        t = self.pending_t
-        self.pending_t, self.pending_x, self.pending_real, self.real_run = [], [], [], 0
-        self.need_after = self.order
+        t = self.pending_t[:m]
+        self.pending_t, self.pending_x = self.pending_t[m:], self.pending_x[m:]
+        self.pending_real = self.pending_real[m:]
+        if not self.pending_t:
+            self.real_run = 0
+        self.need_after = _need_after(np.array(self.pending_real, dtype=bool), self.order)
         self._emit(out, t, xs, real.tolist())
 
     def take_fill_sd(self, k: int) -> np.ndarray:
@@ -424,6 +443,15 @@ class GapFiller:
         self.t_last = t_s
         self.kept.append(x)
         return True
+
+
+def _need_after(real: np.ndarray, order: int) -> int:
+    """Real samples needed after the lost runs of a cluster (``real``: which arrived): as many as
+    its longest run lost, at least ``order``, at most LEVEL_MAX."""
+    lost = np.concatenate([[False], ~real, [False]])
+    edges = np.flatnonzero(lost[1:] != lost[:-1])  # starts and ends of the lost runs, in turn
+    longest = int((edges[1::2] - edges[::2]).max()) if edges.size else 0
+    return max(order, min(longest, LEVEL_MAX))
 
 
 def _scatter(ctx: np.ndarray, known: np.ndarray) -> np.ndarray:
