@@ -17,6 +17,8 @@ from companion.solve.estimate import (
     UNKNOWN_GYRO_BIAS_DEG_H,
     StreamFacts,
     estimate_fix,
+    gyro_bias_rad_s,
+    gyro_drift_rad_s,
     measurement_covariances,
     sensor_verdict,
 )
@@ -588,3 +590,27 @@ def test_a_rest_lasts_min_rest_s_within_a_microsecond(short_by_s, too_short):
     fix = estimate_fix(closed_form(duration_s=30.0 - short_by_s), PipelineSettings(gyro_bias_deg_h=0.003),
                        HIGHRES)
     assert ("shorter than min_rest_s 30 s" in fix.reason) is too_short
+
+
+def test_the_drift_between_rests_is_the_gauss_markov_sigma_whose_allan_peak_is_0_664_b():
+    """gyro_drift_rad_s: the stationary sigma of the Gauss-Markov bias whose Allan deviation
+    peaks at 0.664 B (IEEE Std 952's flicker floor, B in deg/h). The truth here is the Allan
+    variance computed from the process's autocorrelation R(u) = sigma^2 exp(-|u|/T) alone:
+    D(t) = E[(X(t) - X(0))^2] = 2 int_0^t (t - u) R(u) du for the integrated rate X, and
+    AVAR(tau) = (4 D(tau) - D(2 tau)) / (2 tau^2), integrated numerically (no closed form used)."""
+    b_deg_h, t_corr_s = 0.05, 100.0
+    sigma = gyro_drift_rad_s(PipelineSettings(gyro_bias_instability_deg_h=b_deg_h))
+
+    def structure(t_s: np.ndarray) -> np.ndarray:
+        u = np.linspace(0.0, 1.0, 4001)[None, :] * t_s[:, None]
+        integrand = (t_s[:, None] - u) * sigma**2 * np.exp(-u / t_corr_s)
+        return 2.0 * np.trapezoid(integrand, u, axis=1)
+
+    tau_s = np.linspace(0.5, 5.0, 901) * t_corr_s
+    adev = np.sqrt((4.0 * structure(tau_s) - structure(2.0 * tau_s)) / (2.0 * tau_s**2))
+    b_rad_s = math.radians(b_deg_h) / 3600.0
+    assert adev.max() == pytest.approx(0.664 * b_rad_s, rel=1e-3)
+    assert tau_s[np.argmax(adev)] == pytest.approx(1.89 * t_corr_s, rel=0.01)
+    # no instability configured: the drift is as large as the whole residual bias
+    unset = PipelineSettings(gyro_bias_deg_h=0.2)
+    assert gyro_drift_rad_s(unset) == gyro_bias_rad_s(unset) == pytest.approx(math.radians(0.2) / 3600.0)

@@ -74,10 +74,11 @@ def accel_bias_m_s2(settings: PipelineSettings) -> float:
     return (UNKNOWN_ACCEL_BIAS_MG if b is None else b) * 1e-3 * STANDARD_GRAVITY_M_S2
 
 
-# A Gauss-Markov bias whose Allan deviation bottoms out at 0.664 B (IEEE Std 952, flicker floor)
-# has a stationary 1-sigma of 0.664 B / 0.4365 (the peak of a Gauss-Markov process's Allan
-# deviation over its sigma: El-Sheimy et al., IEEE TIM 57(1), 2008): 1.52 B.
-GM_SIGMA_PER_BIAS_INSTABILITY = 0.664 / 0.4365
+# A Gauss-Markov bias whose Allan deviation peaks at 0.664 B (IEEE Std 952, the flicker floor)
+# has a stationary 1-sigma of 0.664 B / (0.4365 sqrt 2): El-Sheimy et al. (IEEE TIM 57(1), 2008)
+# give the peak as 0.4365 q sqrt(T) for the driving noise q, whose stationary variance is
+# sigma^2 = q^2 T / 2, so the peak is 0.6174 sigma (at tau = 1.89 T): sigma = 1.08 B.
+GM_SIGMA_PER_BIAS_INSTABILITY = 0.664 / (0.4365 * math.sqrt(2.0))
 
 
 def gyro_drift_rad_s(settings: PipelineSettings) -> float:
