@@ -352,3 +352,25 @@ def test_fills_in_the_context_of_a_gap_are_not_taken_as_data(seed):
     assert z.shape[0] > 900 and closed_full > 0  # the path of the docstring was taken
     assert float(np.abs(z).max()) < 8.0
     assert float(np.sqrt(np.mean(z * z))) < 1.2
+
+
+def test_the_residual_variance_is_the_innovation_variance_of_an_ar1_far_from_zero():
+    """x_k = m + a (x_(k-1) - m) + e_k with e_k white of variance s^2: the one-step prediction
+    error of the fitted model is e_k itself, so fit_ar's residual variance is s^2 (its estimate
+    from n = 4000 equations: relative sd sqrt(2 / n) = 2 %), whatever the level m (here far
+    from zero, as gravity on an accelerometer: the constant must be the centred one)."""
+    rng = np.random.default_rng(8)
+    n, a = 4000, 0.5
+    m = np.array([5.0, -9.8, 0.3, 120.0, -2.0, 0.0])
+    s = np.array([0.1, 0.02, 1e-3, 0.5, 0.05, 0.2])
+    e = rng.standard_normal((n, 6)) * s
+    z = np.zeros((n, 6))
+    z[0] = e[0] / math.sqrt(1 - a * a)  # started in its stationary distribution
+    for k in range(1, n):
+        z[k] = a * z[k - 1] + e[k]
+    coef, var = fit_ar(m + z, with_var=True)
+    np.testing.assert_allclose(var, s**2, rtol=0.1)
+    np.testing.assert_allclose(coef[1], a, atol=0.1)
+    # the raw series' constant: the model's stationary level c_0 / (1 - sum c_i) is m (to within
+    # the sample mean's sd s / ((1 - a) sqrt(n)) = 0.03 s)
+    assert np.all(np.abs(coef[0] / (1 - coef[1:].sum(axis=0)) - m) < 0.2 * s)

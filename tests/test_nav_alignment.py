@@ -175,3 +175,11 @@ def test_arcsin_latitude_refuses_a_vertical_rate_above_omega_in_words(ratio):
     with pytest.raises(ValueError, match=r"outside \[-1, 1\] for the paper's eq. \(4\)"):
         latitude(w, [0, 0, -9.8], method="arcsin")
     assert latitude(w, [0, 0, -9.8]) == pytest.approx(math.copysign(math.pi / 2, ratio), abs=0.01)
+
+
+@pytest.mark.parametrize("pole", [1.0, -1.0])
+def test_arcsin_latitude_takes_the_poles_where_the_vertical_rate_is_omega_itself(pole):
+    """At a pole the whole Earth rate is vertical: (w . g) / (g Omega) is exactly +-1, the edge of
+    eq. (4)'s domain, and arcsin gives +-90 deg (the closed form), not a refusal."""
+    w = pole * EARTH_RATE_RAD_S * np.array([0.0, 0.0, -1.0])  # FRD level: up is -z
+    assert latitude(w, [0, 0, -9.8], method="arcsin") == pytest.approx(pole * math.pi / 2, abs=1e-12)

@@ -471,3 +471,18 @@ def test_three_noisy_bearings_move_the_fix_as_the_flat_earth_least_squares_does(
                          math.degrees(lm.lon_rad))
         z_minus_h = math.remainder(lm.bearing_rad - (r(g["azi1"]) - sol.heading_rad), 2 * math.pi)
         assert res.kind == "bearing" and res.residual == pytest.approx(z_minus_h, abs=1e-3 * r(0.01))
+
+
+@pytest.mark.parametrize("north_deg, south_deg, collinear", [(0.2, 179.8, True), (0.4, 179.2, False)])
+def test_two_bearing_lines_either_side_of_north_are_one_line_when_they_meet_within_half_a_degree(
+        north_deg, south_deg, collinear):
+    """Bearing lines are lines, not rays: azimuths 0.2 and 179.8 deg (taken modulo 180 deg: 0.2
+    and 179.8) are lines 0.4 deg apart (180 - 179.6), one line to within the 0.5 deg cut-off;
+    0.4 and 179.2 deg are 1.2 deg apart, two lines."""
+    lat, lon = 45.0, 30.0
+    w, f = vectors(lat)
+    lms = [place("north", lat, lon, north_deg, 4000.0), place("south", lat, lon, south_deg, 3000.0)]
+    sol = solve_fused(w, f, COV_W, COV_F, lms).solution
+    noted = any("lie on one line through the vehicle" in p and "only the inertial latitude" in p
+                for p in sol.problems)
+    assert noted == collinear, sol.problems

@@ -323,3 +323,49 @@ def test_outage_statistic_of_noiseless_readings_is_bounded_by_their_float32_reso
     assert outage_statistic(pre, after_w, after_f) == pytest.approx(6.0, rel=1e-6)
     # a hundred resolutions on one axis: far beyond
     assert outage_statistic(pre, after_w, np.tile(f0 + np.array([0, 0, 100 * step_f[2]]), (50, 1))) > 1e3
+
+
+def _pieces(rate_hz, lengths, seed):
+    """A white-noise rest cut into pieces of these lengths (samples): (PiecewiseStats, t)."""
+    n = sum(lengths)
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate_hz
+    x = rng.standard_normal((n, 6)) * 1e-3
+    pieces = PiecewiseStats(lambda: SegmentStats(round(rate_hz), round(2 * rate_hz),
+                                                 sample_period_s=1 / rate_hz))
+    for a, b in itertools.pairwise(np.cumsum([0, *lengths])):
+        pieces.add(t[a:b], x[a:b, :3], x[a:b, 3:])
+        pieces.split()
+    return pieces, t
+
+
+@pytest.mark.parametrize("lengths", [(4000, 5), (5, 4000), (3, 4000, 3)])
+def test_a_piece_of_a_few_samples_still_counts_its_samples_and_its_time(lengths):
+    """A piece of 3 or 5 samples weighs ~1e-6 in the joined mean (both tapers at once), but it
+    carries weight all the same: the joined rest holds every sample added and runs from the
+    first sample's time to the last's."""
+    pieces, t = _pieces(100.0, lengths, 3)
+    assert all(0 < p.summary().weight_sum < 1 for p in pieces.pieces if 0 < p.n < 10)
+    joined = pieces.summary()
+    assert joined.samples == t.shape[0]
+    assert (joined.t_start_s, joined.t_end_s) == (t[0], t[-1])
+
+
+def test_pieces_pool_their_block_scatter_with_the_sum_of_their_degrees_of_freedom():
+    """Two pieces with K1 and K2 block means: the pooled covariance has nu = (K1 - 1) + (K2 - 1)
+    degrees of freedom (the textbook pooled variance sum((K_i - 1) S_i) / nu), reported as nu + 1
+    blocks, and its Student factor nu / (nu - 2) (student_inflation) is that of nu."""
+    pieces, _ = _pieces(100.0, (3000, 4400), 4)
+    own = [p.summary() for p in pieces.pieces if p.n]
+    k = [q.blocks for q in own]
+    assert len(own) == 2 and min(k) >= 8 and k[0] != k[1]
+    joined = pieces.summary()
+    nu = (k[0] - 1) + (k[1] - 1)
+    assert joined.blocks == nu + 1
+    # each piece's scatter without its own factors (its cov = S_i x variance_factor_i x t_(K_i - 1))
+    s = [q.cov_omega_rad2_s2 / (q.variance_factor * (ki - 1) / (ki - 3))
+         for q, ki in zip(own, k, strict=True)]
+    pooled = ((k[0] - 1) * s[0] + (k[1] - 1) * s[1]) / nu
+    w = np.array([q.weight_sum for q in own])
+    factor = sum(q.variance_factor * wi**2 for q, wi in zip(own, w, strict=True)) / w.sum() ** 2
+    np.testing.assert_allclose(joined.cov_omega_rad2_s2, pooled * factor * nu / (nu - 2), rtol=1e-9)
