@@ -197,3 +197,26 @@ def test_curvature_noise_is_k_kappa_sigma_major_squared_across_the_ellipse(range
     added = curvature_noise_m2(sol, lms)
     np.testing.assert_allclose(added, (4.0 * kappa * major**2) ** 2 * np.outer(v, v), rtol=2e-3, atol=1e-9)
     assert not curvature_noise_m2(sol, [lm_n]).any()  # one unranged line: nothing (the ray's case)
+
+
+def test_the_curvature_is_that_of_the_most_curved_circle_of_any_pair_of_landmarks():
+    """Four sighted landmarks: the two 2 km away at azimuths 30 and 120 deg (listed first and
+    third) make a right angle at the vehicle, their circle's diameter their 2.83 km distance;
+    every other pair, with a landmark 20 km away, lies on a circle of 15 km radius or more. The
+    added 1-sigma is 4 kappa sigma_major^2 with that pair's kappa, wherever it sits in the list."""
+    from companion.nav.solution import curvature_noise_m2
+
+    major, minor, az = 40.0, 5.0, r(30.0)
+    u = np.array([math.cos(az), math.sin(az)])
+    v = np.array([-math.sin(az), math.cos(az)])
+    sol = _fix_with_metric_cov(major**2 * np.outer(u, u) + minor**2 * np.outer(v, v))
+
+    def lm(name, azimuth_deg, distance_m):
+        g = Geodesic.WGS84.Direct(48.0, 30.0, azimuth_deg, distance_m)
+        return Landmark(name, r(g["lat2"]), r(g["lon2"]), 0.0, 1e-4)
+
+    lms = [lm("n", 30.0, 2000.0), lm("far-a", 200.0, 20e3), lm("e", 120.0, 2000.0), lm("far-b", 300.0, 20e3)]
+    kappa = 1 / (math.hypot(2000.0, 2000.0) / 2)
+    want = (4.0 * kappa * major**2) ** 2 * np.outer(v, v)
+    for order in ([0, 1, 2, 3], [0, 2, 1, 3], [1, 0, 3, 2], [3, 1, 2, 0]):
+        np.testing.assert_allclose(curvature_noise_m2(sol, [lms[i] for i in order]), want, rtol=2e-3, atol=1e-9)

@@ -435,12 +435,14 @@ def test_three_bearings_covariance_is_the_flat_earth_least_squares():
     assert math.sqrt(sol.cov[2, 2]) == pytest.approx(math.sqrt(np.linalg.inv(info)[2, 2]), rel=0.01)
 
 
-def test_three_noisy_bearings_move_the_fix_as_the_flat_earth_least_squares_does():
+@pytest.mark.parametrize("lat", [49.84, -62.0, 62.0])
+def test_three_noisy_bearings_move_the_fix_as_the_flat_earth_least_squares_does(lat):
     """The point, not only the covariance: bearings sighted with known errors (the inertial vectors
     exact, so the prior sits on the truth) move the fix by the textbook weighted least squares,
     dx = (P^-1 + H^T H / s^2)^-1 H^T e / s^2 (north m, east m, heading rad), with the prior weighed
-    by its own covariance: a prior weighed wrongly (too strong or too weak) moves it otherwise."""
-    lat, lon = 49.84, 24.03
+    by its own covariance: a prior weighed wrongly (too strong or too weak) moves it otherwise.
+    Beyond 45 deg north and south too (the step's latitude is bounded by +-90 deg, no narrower)."""
+    lon = 24.03
     w, f = vectors(lat)
     geometry = (("church", 20.0, 3000.0, 0.012), ("mast", 140.0, 4000.0, -0.009),
                 ("tower", 255.0, 5000.0, 0.004))
@@ -486,3 +488,18 @@ def test_two_bearing_lines_either_side_of_north_are_one_line_when_they_meet_with
     noted = any("lie on one line through the vehicle" in p and "only the inertial latitude" in p
                 for p in sol.problems)
     assert noted == collinear, sol.problems
+
+
+
+def test_one_landmark_along_the_parallel_leaves_the_inertial_latitude_as_the_whole_linearization():
+    """A lone bearing along the parallel fixes nothing (the paper's limit): the linearization the
+    estimator propagates (time to valid, sigma floor) holds no observation, and its horizontal
+    1-sigma is the north 1-sigma of the inertial fix without any landmark (solve_fix's)."""
+    lat, lon = 48.45, 30.52
+    w, f = vectors(lat)
+    fused = solve_fused(w, f, COV_W, COV_F, [place("east-tower", lat, lon, 89.9, 30e3)])
+    alone = solve_fix(w, f, COV_W, COV_F)
+    lin = fused.linearization
+    assert lin.h_obs.shape == (0, 5) and lin.sigma_obs.shape == (0,)
+    assert lin.horizontal_sigma_m(COV_W, COV_F) == pytest.approx(alone.sigma_north_m, rel=1e-6)
+    assert lin.horizontal_sigma_m(4 * COV_W, COV_F) == pytest.approx(2 * alone.sigma_north_m, rel=0.05)
