@@ -219,4 +219,5 @@ def test_the_curvature_is_that_of_the_most_curved_circle_of_any_pair_of_landmark
     kappa = 1 / (math.hypot(2000.0, 2000.0) / 2)
     want = (4.0 * kappa * major**2) ** 2 * np.outer(v, v)
     for order in ([0, 1, 2, 3], [0, 2, 1, 3], [1, 0, 3, 2], [3, 1, 2, 0]):
-        np.testing.assert_allclose(curvature_noise_m2(sol, [lms[i] for i in order]), want, rtol=2e-3, atol=1e-9)
+        added = curvature_noise_m2(sol, [lms[i] for i in order])
+        np.testing.assert_allclose(added, want, rtol=2e-3, atol=1e-9)
