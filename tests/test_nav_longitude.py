@@ -192,11 +192,14 @@ def grazing_geometry(target_slide, lat_deg=60.0, azimuth_deg=85.0):
 def test_the_grazing_cut_off_is_a_slide_of_a_thousand_metres_per_metre(sign):
     # MAX_SLIDE: no fix where the point slides more than 1,000 m east per metre of error, the
     # larger of the two slides. The range bound (1 km past the truth) keeps the line's second
-    # crossing, a few km farther, out of reach.
+    # crossing, a few km farther, out of reach. At 1002.5 only the slide across the line is over
+    # 1,000 (along it: 997.9): the larger one decides.
     az = sign * 85.0
-    for target, rejected in ((985.0, False), (1015.0, True)):
+    for target, rejected in ((985.0, False), (1002.5, True), (1015.0, True)):
         lat0, lon0, distance = grazing_geometry(target, azimuth_deg=az)
-        slide = max(independent_slide(60.0, lat0, lon0, distance))
+        slides = independent_slide(60.0, lat0, lon0, distance)
+        slide = max(slides)
+        assert target != 1002.5 or min(slides) < 999.0
         assert slide == pytest.approx(target, rel=1e-3)
         args = (r(lat0), r(lon0), r(60.0), r(az))
         if rejected:
