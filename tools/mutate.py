@@ -4,7 +4,8 @@ A mutant is one change at one site: an arithmetic operator (+ -, * /, ** *), a c
 (< <=, > >=, == !=, is / is not, in / not in), and/or, a dropped unary minus or ``not``, a numeric
 constant (c -> 2c, 0 -> 1), True/False, a returned value (-> None), min/max swapped, abs() dropped.
 Strings, f-strings, annotations and docstrings are left alone. Every mutant is written into a
-private copy of the repository under a temporary directory (the worktree is never touched) and
+private copy of the repository under a temporary directory (a snapshot taken as the run begins: the
+worktree is never touched, and editing it during a run changes nothing in the run) and
 killed when the file's narrow tests fail (or run past a timeout); a survivor is run again on the
 wider selection, and what still survives is listed. A fixed seed draws the same sample every run.
 
@@ -214,9 +215,9 @@ def _pytest(tree: Path, tests: list[str], timeout_s: float) -> str:
     return "survived" if r.returncode == 0 else "killed"
 
 
-def _copy_tree(dst: Path) -> None:
+def _copy_tree(dst: Path, root: Path = ROOT) -> None:
     for name in ("companion", "tests", "sitl_replay", "configs", "docs", "pyproject.toml", "README.md"):
-        src = ROOT / name
+        src = root / name
         if src.is_dir():
             shutil.copytree(src, dst / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         elif src.exists():
@@ -225,13 +226,14 @@ def _copy_tree(dst: Path) -> None:
 
 def _worker(job: tuple[str, int, str, float, str]) -> dict:
     rel, k, what, timeout_s, base = job
+    snapshot = Path(base) / "snapshot"  # the worktree as it was when the run began
     tree = Path(base) / f"w{os.getpid()}"
     if not tree.exists():
-        _copy_tree(tree)
+        _copy_tree(tree, snapshot)
     target = tree / rel
-    original = (ROOT / rel).read_text()
+    original = (snapshot / rel).read_text()
     try:
-        target.write_text(mutant_source(ROOT / rel, k))
+        target.write_text(mutant_source(snapshot / rel, k))
         verdict = _pytest(tree, NARROW[rel], timeout_s)
         stage = "narrow"
         if verdict == "survived":
@@ -261,24 +263,30 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(difflib.unified_diff(before, after, rel, f"{rel} (mutant {k})", lineterm="")))
         return 0
 
-    rng = random.Random(args.seed)
-    jobs = []
     for rel in args.files:
         if rel not in NARROW:
             ap.error(f"{rel}: no narrow tests are mapped to it (NARROW in {Path(__file__).name})")
-        all_sites = sites(ROOT / rel)
-        chosen = sorted(rng.sample(range(len(all_sites)), min(args.per_file, len(all_sites))))
-        jobs += [(rel, k, f"L{all_sites[k][0]} {all_sites[k][1]}", args.timeout_s) for k in chosen]
     t0 = time.monotonic()
     results = []
-    with tempfile.TemporaryDirectory(prefix="mutation-") as base, \
-            cf.ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(_worker, (*j, base)) for j in jobs]
-        for n_done, fut in enumerate(cf.as_completed(futures), 1):
-            res = fut.result()
-            results.append(res)
-            mark = "SURVIVED" if res["verdict"] == "survived" else res["verdict"]
-            print(f"[{n_done}/{len(jobs)}] {mark:8s} {res['file']} #{res['site']} {res['what']}", flush=True)
+    with tempfile.TemporaryDirectory(prefix="mutation-") as base:
+        # sites, mutants and tests all come from this copy of the worktree as the run began:
+        # editing the worktree during a run changes nothing in it
+        snapshot = Path(base) / "snapshot"
+        _copy_tree(snapshot)
+        rng = random.Random(args.seed)
+        jobs = []
+        for rel in args.files:
+            all_sites = sites(snapshot / rel)
+            chosen = sorted(rng.sample(range(len(all_sites)), min(args.per_file, len(all_sites))))
+            jobs += [(rel, k, f"L{all_sites[k][0]} {all_sites[k][1]}", args.timeout_s) for k in chosen]
+        with cf.ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = [pool.submit(_worker, (*j, base)) for j in jobs]
+            for n_done, fut in enumerate(cf.as_completed(futures), 1):
+                res = fut.result()
+                results.append(res)
+                mark = "SURVIVED" if res["verdict"] == "survived" else res["verdict"]
+                print(f"[{n_done}/{len(jobs)}] {mark:8s} {res['file']} #{res['site']} {res['what']}",
+                      flush=True)
     results.sort(key=lambda r: (r["file"], r["site"]))
     print(f"\n{len(results)} mutants in {time.monotonic() - t0:.0f} s (seed {args.seed}, "
           f"{args.per_file} a file, {args.jobs} jobs)\n")
