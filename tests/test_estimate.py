@@ -614,3 +614,25 @@ def test_the_drift_between_rests_is_the_gauss_markov_sigma_whose_allan_peak_is_0
     # no instability configured: the drift is as large as the whole residual bias
     unset = PipelineSettings(gyro_bias_deg_h=0.2)
     assert gyro_drift_rad_s(unset) == gyro_bias_rad_s(unset) == pytest.approx(math.radians(0.2) / 3600.0)
+
+
+def test_a_carried_sightings_variance_takes_its_share_of_max_sigma_in_quadrature():
+    """A sighting carried with a displacement 1-sigma of 1500 m (which no rest shrinks) leaves
+    sqrt(2500^2 - 1500^2) = 2000 m of a 2500 m max_sigma_m to the rest: the time to valid is
+    the one for max_sigma_m = 2000 m without it; a carried 1-sigma of max_sigma_m or more never
+    gets there."""
+    from companion.solve.carry import HeldSighting
+
+    g = grade("navigation")
+    summary, truth, _ = simulated_segment(g, 5, duration_s=60.0)
+    lm = landmark(truth["lat_deg"], truth["lon_deg"], truth["heading_deg"])
+    cfg = PipelineSettings(landmarks=(lm,), alt_m=150.0, max_sigma_m=2500.0, **configured(g))
+    reference = estimate_fix(summary, dataclasses.replace(cfg, max_sigma_m=2000.0), HIGHRES)
+    assert reference.time_to_valid_s is not None and reference.time_to_valid_s > 100.0
+
+    def carried(sigma_m):
+        held = HeldSighting(lm, cov_d_m2=sigma_m**2 * np.eye(2), hops=1)
+        return estimate_fix(summary, cfg, HIGHRES, carried={lm.name: held})
+
+    assert carried(1500.0).time_to_valid_s == pytest.approx(reference.time_to_valid_s, rel=1e-6)
+    assert carried(2500.0).time_to_valid_s is None
