@@ -636,3 +636,16 @@ def test_a_carried_sightings_variance_takes_its_share_of_max_sigma_in_quadrature
 
     assert carried(1500.0).time_to_valid_s == pytest.approx(reference.time_to_valid_s, rel=1e-6)
     assert carried(2500.0).time_to_valid_s is None
+
+
+def test_no_north_from_exactly_a_tenth_of_the_earth_rate_on():
+    """The line is drawn at 0.1 Omega itself: a configured bias of exactly a tenth (to the bit)
+    cannot find north, the float just below it can."""
+    at = 0.1 * EARTH_RATE_RAD_S / DEG_PER_H_TO_RAD_S
+    assert at * DEG_PER_H_TO_RAD_S == 0.1 * EARTH_RATE_RAD_S  # exactly on the line
+    for b_deg_h, no_north in ((at, True), (math.nextafter(at, 0.0), False)):
+        cfg = PipelineSettings(gyro_bias_deg_h=b_deg_h, accel_bias_mg=0.025,
+                               landmarks=(landmark(45.0, 30.0, 37.0),))
+        fix = estimate_fix(closed_form(), cfg, HIGHRES)
+        assert (fix.sensor_verdict == "cannot find north") is no_north
+        assert ("this IMU cannot find north" in fix.reason) is no_north
