@@ -369,3 +369,22 @@ def test_pieces_pool_their_block_scatter_with_the_sum_of_their_degrees_of_freedo
     w = np.array([q.weight_sum for q in own])
     factor = sum(q.variance_factor * wi**2 for q, wi in zip(own, w, strict=True)) / w.sum() ** 2
     np.testing.assert_allclose(joined.cov_omega_rad2_s2, pooled * factor * nu / (nu - 2), rtol=1e-9)
+
+
+def test_two_samples_after_an_outage_are_a_plain_mean_with_half_the_per_sample_covariance():
+    """n = 2: the Hann weights are (1/2, 1/2), so the samples after are their plain mean, of
+    covariance S_eff / 2 (S_eff = cov / variance_factor, the rest's per-sample long-run covariance);
+    the statistic is d^T (C + S_eff / 2)^-1 d for gyro and specific force, added: finite."""
+    from companion.solve.segment import SegmentSummary, outage_statistic
+
+    factor = 1.0 / 20000
+    s_w, s_f = (3e-6) ** 2 * np.eye(3), (2e-3) ** 2 * np.eye(3)
+    w0, f0 = np.array([4e-5, -2e-5, -5e-5]), np.array([0.2, -0.1, -9.8])
+    pre = SegmentSummary(w0, f0, s_w * factor, s_f * factor, 0.0, 200.0, 20000, 40, 5.0,
+                         "batch means", factor, 1.0)
+    w = w0 + np.array([[3e-6, -1e-6, 2e-6], [1e-6, 1e-6, -4e-6]])
+    f = f0 + np.array([[1e-3, 2e-3, -1e-3], [-3e-3, 0.0, 1e-3]])
+    want = 0.0
+    for d, c, s in ((w.mean(axis=0) - w0, s_w * factor, s_w), (f.mean(axis=0) - f0, s_f * factor, s_f)):
+        want += d @ np.linalg.solve(c + s / 2, d)
+    assert outage_statistic(pre, w, f) == pytest.approx(want, rel=1e-6)
