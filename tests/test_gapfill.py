@@ -374,3 +374,18 @@ def test_the_residual_variance_is_the_innovation_variance_of_an_ar1_far_from_zer
     # the raw series' constant: the model's stationary level c_0 / (1 - sum c_i) is m (to within
     # the sample mean's sd s / ((1 - a) sqrt(n)) = 0.03 s)
     assert np.all(np.abs(coef[0] / (1 - coef[1:].sum(axis=0)) - m) < 0.2 * s)
+
+
+def test_a_model_is_fitted_from_four_equations_per_coefficient_on():
+    """p = AR_ORDER: n samples give n - p equations for p + 1 coefficients; fit_ar wants four
+    per coefficient, n = 5 p + 4. There, noise-free sinusoids are predicted one step ahead exactly
+    (their recurrence is exact); one sample fewer is too short."""
+    from companion.stream.gapfill import AR_ORDER as p
+
+    _, x = vibrating(400)
+    n = 5 * p + 4
+    assert fit_ar(x[:n - 1]) is None
+    coef = fit_ar(x[:n])
+    lags = np.stack([x[p - i:400 - i] for i in range(1, p + 1)], axis=1)  # (k, p, ch)
+    predicted = coef[0] + np.einsum("kic,ic->kc", lags, coef[1:])
+    np.testing.assert_allclose(predicted, x[p:], rtol=0, atol=1e-6 * np.abs(x).max())
