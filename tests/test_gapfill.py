@@ -389,3 +389,14 @@ def test_a_model_is_fitted_from_four_equations_per_coefficient_on():
     lags = np.stack([x[p - i:400 - i] for i in range(1, p + 1)], axis=1)  # (k, p, ch)
     predicted = coef[0] + np.einsum("kic,ic->kc", lags, coef[1:])
     np.testing.assert_allclose(predicted, x[p:], rtol=0, atol=1e-6 * np.abs(x).max())
+
+
+def test_take_fill_sd_hands_out_the_next_k_in_order_and_zeros_beyond_what_is_held():
+    """Fills' 1-sigmas go out first in, first out, k at a time; asked for more than are held, the
+    rows past them are 0 (as for samples that arrived); what is not asked for stays for later."""
+    g = GapFiller(1.0 / RATE_HZ)
+    sds = [np.full(6, float(i + 1)) for i in range(5)]
+    g.fill_sd.extend(sds)
+    np.testing.assert_array_equal(g.take_fill_sd(2), np.stack(sds[:2]))
+    np.testing.assert_array_equal(g.take_fill_sd(5), np.vstack([np.stack(sds[2:]), np.zeros((2, 6))]))
+    assert not g.fill_sd and not g.take_fill_sd(3).any()
