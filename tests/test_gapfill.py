@@ -408,3 +408,51 @@ def test_a_full_cluster_is_not_filled_with_one_sample_after_its_last_run(runs, s
         released = [after[i] for i, out in enumerate(outs[:-1])
                     if any(r[0] > 10.0 + 1000 / RATE_HZ for r in out)]
         assert released[0] == a + k
+
+
+def test_the_residual_variance_is_the_innovation_variance_of_an_ar1_far_from_zero():
+    """x_k = m + a (x_(k-1) - m) + e_k with e_k white of variance s^2: the one-step prediction
+    error of the fitted model is e_k itself, so fit_ar's residual variance is s^2 (its estimate
+    from n = 4000 equations: relative sd sqrt(2 / n) = 2 %), whatever the level m (here far
+    from zero, as gravity on an accelerometer: the constant must be the centred one)."""
+    rng = np.random.default_rng(8)
+    n, a = 4000, 0.5
+    m = np.array([5.0, -9.8, 0.3, 120.0, -2.0, 0.0])
+    s = np.array([0.1, 0.02, 1e-3, 0.5, 0.05, 0.2])
+    e = rng.standard_normal((n, 6)) * s
+    z = np.zeros((n, 6))
+    z[0] = e[0] / math.sqrt(1 - a * a)  # started in its stationary distribution
+    for k in range(1, n):
+        z[k] = a * z[k - 1] + e[k]
+    coef, var = fit_ar(m + z, with_var=True)
+    np.testing.assert_allclose(var, s**2, rtol=0.1)
+    np.testing.assert_allclose(coef[1], a, atol=0.1)
+    # the raw series' constant: the model's stationary level c_0 / (1 - sum c_i) is m (to within
+    # the sample mean's sd s / ((1 - a) sqrt(n)) = 0.03 s)
+    assert np.all(np.abs(coef[0] / (1 - coef[1:].sum(axis=0)) - m) < 0.2 * s)
+
+
+def test_a_model_is_fitted_from_four_equations_per_coefficient_on():
+    """p = AR_ORDER: n samples give n - p equations for p + 1 coefficients; fit_ar wants four
+    per coefficient, n = 5 p + 4. There, noise-free sinusoids are predicted one step ahead exactly
+    (their recurrence is exact); one sample fewer is too short."""
+    from companion.stream.gapfill import AR_ORDER as p
+
+    _, x = vibrating(400)
+    n = 5 * p + 4
+    assert fit_ar(x[:n - 1]) is None
+    coef = fit_ar(x[:n])
+    lags = np.stack([x[p - i:400 - i] for i in range(1, p + 1)], axis=1)  # (k, p, ch)
+    predicted = coef[0] + np.einsum("kic,ic->kc", lags, coef[1:])
+    np.testing.assert_allclose(predicted, x[p:], rtol=0, atol=1e-6 * np.abs(x).max())
+
+
+def test_take_fill_sd_hands_out_the_next_k_in_order_and_zeros_beyond_what_is_held():
+    """Fills' 1-sigmas go out first in, first out, k at a time; asked for more than are held, the
+    rows past them are 0 (as for samples that arrived); what is not asked for stays for later."""
+    g = GapFiller(1.0 / RATE_HZ)
+    sds = [np.full(6, float(i + 1)) for i in range(5)]
+    g.fill_sd.extend(sds)
+    np.testing.assert_array_equal(g.take_fill_sd(2), np.stack(sds[:2]))
+    np.testing.assert_array_equal(g.take_fill_sd(5), np.vstack([np.stack(sds[2:]), np.zeros((2, 6))]))
+    assert not g.fill_sd and not g.take_fill_sd(3).any()
