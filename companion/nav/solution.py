@@ -212,7 +212,7 @@ def solve_fix(
     lat, heading, roll, pitch = _attitude_state(np.concatenate([w, f]), lat_method)
     j_att = attitude_jacobian(w, f, lat_method)
 
-    def assemble(lon: float, dlon_dlat: float, dlon_daz: float, sigma_b: float):
+    def assemble(dlon_dlat: float, dlon_daz: float, sigma_b: float):
         jac = np.zeros((5, 7))
         jac[0, :6] = j_att[0]
         jac[2:, :6] = j_att[1:]
@@ -235,7 +235,7 @@ def solve_fix(
         except IllConditionedError as exc:
             problems.append(f"landmark {lm.name!r}: {exc}")
             continue
-        cov = assemble(sol.lon_rad, sol.dlon_dlat, sol.dlon_dazimuth, sigma_b)
+        cov = assemble(sol.dlon_dlat, sol.dlon_dazimuth, sigma_b)
         sn, se, corr, ell = horizontal_metres(lat, cov[:2, :2])
         if best is None or ell.major_m < best[1].ellipse.major_m:
             best = (lm, FixSolution(lat, sol.lon_rad, heading, roll, pitch, cov, sn, se, corr, ell,
@@ -243,7 +243,7 @@ def solve_fix(
     if best is not None:
         return best[1]._replace(problems=tuple(problems))
 
-    cov = assemble(0.0, 0.0, 0.0, 0.0)
+    cov = assemble(0.0, 0.0, 0.0)
     cov[1, :] = math.nan
     cov[:, 1] = math.nan
     m, _ = radii_of_curvature_m(lat)
