@@ -1,4 +1,6 @@
-/* Optional compiled kernel of companion/detect/stats.py: the integer sums of the block moments.
+/* Optional compiled kernels of companion/detect/stats.py: the integer sums of the block moments,
+ * the quantiser and the trapezoid low-pass (each one's numpy reference is beside it in stats.py,
+ * tested equal, bit for bit, in tests/test_detect_kernel.py).
  *
  * block_sums(y, line) is stats._block_sums_numpy (the reference, kept beside it and tested equal
  * in tests/test_detect_kernel.py) for an int64 array y of shape (C, K, b), any strides: per
@@ -109,7 +111,171 @@ done:
     return ret;
 }
 
+/* A 2-D float64 buffer of shape (n, 3): 0, or -1 with ValueError set. */
+static int need_f64_n3(const Py_buffer *v, const char *what) {
+    const char *fmt = v->format ? v->format : "B";
+    if (fmt[0] == '<' || fmt[0] == '=' || fmt[0] == '@')
+        fmt++;
+    if (v->ndim != 2 || v->shape[1] != 3 || v->itemsize != 8 || strcmp(fmt, "d") != 0) {
+        PyErr_Format(PyExc_ValueError, "quantize: %s must be a float64 array of shape (n, 3)", what);
+        return -1;
+    }
+    return 0;
+}
+
+/* 0: done; 1: a NaN (left to the numpy reference, whose int64 cast of NaN is platform-defined). */
+static int quantize_core(const char *wb, const Py_ssize_t *wst, const char *fb, const Py_ssize_t *fst,
+                         Py_ssize_t n, double sat_g, double sat_a, int64_t *out, uint8_t *forced) {
+    static const double clip[2] = {64.0, 256.0};                        /* GYRO_CLIP_RAD_S, ACCEL_CLIP_M_S2 */
+    static const double scale[2] = {4294967296.0, 1073741824.0};        /* 2^32, 2^30 */
+    const double sat[2] = {sat_g, sat_a};
+    for (Py_ssize_t i = 0; i < n; i++) {
+        uint8_t f = 0;
+        for (int c = 0; c < 6; c++) {
+            const int g = c < 3 ? 0 : 1;
+            const char *p = g == 0 ? wb + i * wst[0] + c * wst[1] : fb + i * fst[0] + (c - 3) * fst[1];
+            double x = *(const double *)p;
+            if (x != x)
+                return 1;
+            const double a = x < 0 ? -x : x;
+            if (a > clip[g] || a >= sat[g])
+                f = 1;
+            x = x < -clip[g] ? -clip[g] : (x > clip[g] ? clip[g] : x);
+            out[c * n + i] = (int64_t)(x * scale[g]); /* exact product, truncated toward zero */
+        }
+        forced[i] = f;
+    }
+    return 0;
+}
+
+static PyObject *quantize(PyObject *self, PyObject *args) {
+    PyObject *wo, *fo;
+    double sat_g, sat_a;
+    if (!PyArg_ParseTuple(args, "OOdd", &wo, &fo, &sat_g, &sat_a))
+        return NULL;
+    Py_buffer w, f;
+    if (PyObject_GetBuffer(wo, &w, PyBUF_RECORDS_RO) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(fo, &f, PyBUF_RECORDS_RO) < 0) {
+        PyBuffer_Release(&w);
+        return NULL;
+    }
+    PyObject *ret = NULL, *out = NULL, *forced = NULL;
+    if (need_f64_n3(&w, "omega") < 0 || need_f64_n3(&f, "f") < 0)
+        goto done;
+    const Py_ssize_t n = w.shape[0];
+    if (f.shape[0] != n) {
+        PyErr_SetString(PyExc_ValueError, "quantize: omega and f need the same number of rows");
+        goto done;
+    }
+    out = PyByteArray_FromStringAndSize(NULL, 8 * 6 * n);
+    forced = PyByteArray_FromStringAndSize(NULL, n);
+    if (out == NULL || forced == NULL)
+        goto done;
+    int nan;
+    Py_BEGIN_ALLOW_THREADS
+    nan = quantize_core((const char *)w.buf, w.strides, (const char *)f.buf, f.strides, n, sat_g, sat_a,
+                        (int64_t *)PyByteArray_AS_STRING(out), (uint8_t *)PyByteArray_AS_STRING(forced));
+    Py_END_ALLOW_THREADS
+    if (nan) {
+        ret = Py_None;
+        Py_INCREF(ret);
+        goto done;
+    }
+    ret = PyTuple_Pack(2, out, forced);
+done:
+    Py_XDECREF(out);
+    Py_XDECREF(forced);
+    PyBuffer_Release(&w);
+    PyBuffer_Release(&f);
+    return ret;
+}
+
+/* An int64 buffer of ndim dimensions: 0, or -1 with ValueError set. */
+static int need_i64(const Py_buffer *v, int ndim, const char *what) {
+    const char *fmt = v->format ? v->format : "B";
+    if (fmt[0] == '<' || fmt[0] == '=' || fmt[0] == '@')
+        fmt++;
+    if (v->ndim != ndim || v->itemsize != 8 || (strcmp(fmt, "l") != 0 && strcmp(fmt, "q") != 0)) {
+        PyErr_Format(PyExc_ValueError, "trapezoid: %s must be an int64 array of %d dimensions", what, ndim);
+        return -1;
+    }
+    return 0;
+}
+
+/* The trapezoid's recurrence over x = [hist | v] (hist: the last 2M inputs, oldest first):
+ * s_k = S + sum_(j<=k) (x_(k+2M) - 2 x_(k+M) + x_k), t_k = T + sum_(j<=k) s_j, in unsigned
+ * arithmetic (numpy's int64 wraps the same way; within the detector's range nothing wraps). */
+static void trapezoid_core(const char *vb, const Py_ssize_t *vst, Py_ssize_t n, const char *hb,
+                           const Py_ssize_t *hst, Py_ssize_t m2, const int64_t *st, int64_t *t, int64_t *st_out) {
+    const Py_ssize_t m = m2 / 2;
+    for (int c = 0; c < 6; c++) {
+        uint64_t s = (uint64_t)st[c], tt = (uint64_t)st[6 + c];
+        const char *vc = vb + c * vst[0], *hc = hb + c * hst[0];
+#define X(k) ((k) < m2 ? *(const int64_t *)(hc + (k) * hst[1]) : *(const int64_t *)(vc + ((k) - m2) * vst[1]))
+        for (Py_ssize_t k = 0; k < n; k++) {
+            s += (uint64_t)X(k + m2) - 2 * (uint64_t)X(k + m) + (uint64_t)X(k);
+            tt += s;
+            t[c * n + k] = (int64_t)tt;
+        }
+#undef X
+        st_out[c] = (int64_t)s;
+        st_out[6 + c] = (int64_t)tt;
+    }
+}
+
+static PyObject *trapezoid(PyObject *self, PyObject *args) {
+    PyObject *vo, *ho, *so;
+    if (!PyArg_ParseTuple(args, "OOO", &vo, &ho, &so))
+        return NULL;
+    Py_buffer v, h, s;
+    if (PyObject_GetBuffer(vo, &v, PyBUF_RECORDS_RO) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(ho, &h, PyBUF_RECORDS_RO) < 0) {
+        PyBuffer_Release(&v);
+        return NULL;
+    }
+    if (PyObject_GetBuffer(so, &s, PyBUF_RECORDS_RO) < 0) {
+        PyBuffer_Release(&v);
+        PyBuffer_Release(&h);
+        return NULL;
+    }
+    PyObject *ret = NULL, *out = NULL, *st_out = NULL;
+    if (need_i64(&v, 2, "v") < 0 || need_i64(&h, 2, "hist") < 0 || need_i64(&s, 1, "state") < 0)
+        goto done;
+    if (v.shape[0] != 6 || h.shape[0] != 6 || h.shape[1] < 2 || h.shape[1] % 2 || s.shape[0] != 12) {
+        PyErr_SetString(PyExc_ValueError, "trapezoid: need v (6, n), hist (6, 2M) with M >= 1, state (12,)");
+        goto done;
+    }
+    const Py_ssize_t n = v.shape[1];
+    int64_t st[12];
+    for (int i = 0; i < 12; i++)
+        st[i] = *(const int64_t *)((const char *)s.buf + i * s.strides[0]);
+    out = PyByteArray_FromStringAndSize(NULL, 8 * 6 * n);
+    st_out = PyByteArray_FromStringAndSize(NULL, 8 * 12);
+    if (out == NULL || st_out == NULL)
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    trapezoid_core((const char *)v.buf, v.strides, n, (const char *)h.buf, h.strides, h.shape[1], st,
+                   (int64_t *)PyByteArray_AS_STRING(out), (int64_t *)PyByteArray_AS_STRING(st_out));
+    Py_END_ALLOW_THREADS
+    ret = PyTuple_Pack(2, out, st_out);
+done:
+    Py_XDECREF(out);
+    Py_XDECREF(st_out);
+    PyBuffer_Release(&v);
+    PyBuffer_Release(&h);
+    PyBuffer_Release(&s);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
+    {"quantize", quantize, METH_VARARGS,
+     "quantize(omega, f, sat_g, sat_a) -> (channels int64 (6, n), forced bool (n,)) as bytearrays, or "
+     "None when some value is NaN; omega, f float64 (n, 3)."},
+    {"trapezoid", trapezoid, METH_VARARGS,
+     "trapezoid(v, hist, state) -> (t int64 (6, n), state' int64 (12,)) as bytearrays; v int64 (6, n), "
+     "hist int64 (6, 2M) the last 2M inputs oldest first, state (S, T) int64 (12,)."},
     {"block_sums", block_sums, METH_VARARGS,
      "block_sums(y, line) -> (y0, y_min, y_max, shift, s1, s2, sk) as int64 bytearrays of (C, K), or "
      "None when some |y| >= 2^52; sk is zeros unless line."},
@@ -117,6 +283,6 @@ static PyMethodDef methods[] = {
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
-                                    "Compiled integer sums of the detector's block moments.", -1, methods};
+                                    "Compiled per-sample passes of the stationarity detector.", -1, methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }

@@ -31,6 +31,7 @@ from companion.detect.stats import (
     _pymax,
     block_moments,
     chi2_isf,
+    trapezoid_run,
     trapezoid_weights,
 )
 from companion.settings import DetectorSettings
@@ -81,18 +82,12 @@ class LowPass:
         m, n = self.half_window, v.shape[1]
         if n == 0:
             return np.empty((6, 0), dtype=np.int64)
-        hist = np.asarray(self._hist[self._pos:] + self._hist[:self._pos], dtype=np.int64)
-        x = np.concatenate([hist.T, v], axis=1)
-        s = x[:, 2 * m:] - x[:, m:m + n]  # exact integers: the order of the terms is free
-        s -= x[:, m:m + n]
-        s += x[:, :n]
-        np.cumsum(s, axis=1, out=s)
-        s += np.asarray(self._st[:6], dtype=np.int64)[:, None]
-        t = np.cumsum(s, axis=1)
-        t += np.asarray(self._st[6:], dtype=np.int64)[:, None]
-        self._hist = [tuple(r) for r in x[:, n:].T.tolist()]
+        hist = np.asarray(self._hist[self._pos:] + self._hist[:self._pos], dtype=np.int64).T
+        t, st = trapezoid_run(v, hist, np.asarray(self._st, dtype=np.int64))
+        last = v[:, n - 2 * m:] if n >= 2 * m else np.concatenate([hist[:, n:], v], axis=1)
+        self._hist = [tuple(r) for r in last.T.tolist()]
         self._pos = 0
-        self._st = s[:, -1].tolist() + t[:, -1].tolist()
+        self._st = st.tolist()
         return t
 
     def step(self, v0: int, v1: int, v2: int, v3: int, v4: int, v5: int) -> tuple[int, ...]:

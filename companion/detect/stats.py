@@ -108,16 +108,30 @@ def quantize(omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray, gyro_lsb_rad_s: fl
     """Fixed-point channels, channel-major (6, n) int64, and a per-sample "forced motion" flag.
 
     Forced: a reading beyond the clip limits, or an int16 field at saturation (|x| >= 32767 LSB).
-    Truncation toward zero, exactly as ``int(x * 2**k)`` does for one sample.
+    Truncation toward zero, exactly as ``int(x * 2**k)`` does for one sample. The compiled
+    kernel when it is on (one pass, no temporaries), else :func:`_quantize_numpy`, its reference.
     """
     w = np.asarray(omega_b_rad_s, dtype=np.float64)
     f = np.asarray(f_b_m_s2, dtype=np.float64)
+    sat_g = INT16_SATURATION_LSB * gyro_lsb_rad_s if gyro_lsb_rad_s > 0.0 else math.inf
+    sat_a = INT16_SATURATION_LSB * accel_lsb_m_s2 if accel_lsb_m_s2 > 0.0 else math.inf
+    if KERNEL.on and w.ndim == 2 and w.shape[1:] == (3,) and f.shape == w.shape:
+        got = KERNEL.module.quantize(w, f, sat_g, sat_a)
+        if got is not None:  # None: a NaN, whose int64 cast is numpy's (platform-defined)
+            n = w.shape[0]
+            return (np.frombuffer(got[0], np.int64).reshape(6, n),
+                    np.frombuffer(got[1], np.bool_))
+    return _quantize_numpy(w, f, sat_g, sat_a)
+
+
+def _quantize_numpy(w: np.ndarray, f: np.ndarray, sat_g: float,
+                    sat_a: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`quantize` of float64 (n, 3) arrays with the saturation magnitudes (inf: none): the
+    reference of the compiled companion/detect/_kernel.c quantize (tests/test_detect_kernel.py)."""
     n = w.shape[0]
     x = np.empty((6, n))  # channel-major: the reductions below run over 6 long rows
     x[:3] = w.T
     x[3:] = f.T
-    sat_g = INT16_SATURATION_LSB * gyro_lsb_rad_s if gyro_lsb_rad_s > 0.0 else math.inf
-    sat_a = INT16_SATURATION_LSB * accel_lsb_m_s2 if accel_lsb_m_s2 > 0.0 else math.inf
     # screen: the largest magnitudes (4 reductions) tell whether any sample can be forced at all
     big_g = max(float(x[:3].max()), -float(x[:3].min())) if n else 0.0
     big_a = max(float(x[3:].max()), -float(x[3:].min())) if n else 0.0
@@ -133,6 +147,35 @@ def quantize(omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray, gyro_lsb_rad_s: fl
     x[:3] *= _GYRO_SCALE  # powers of two: exact
     x[3:] *= _ACCEL_SCALE
     return x.astype(np.int64), forced
+
+
+def trapezoid_run(v: np.ndarray, hist: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The trapezoid low-pass (companion.detect.parts.LowPass) over a (6, n) int64 batch v, from
+    hist (6, 2M) int64, the last 2M inputs oldest first, and state (12,) int64, the running sums
+    S then T: returns T (6, n) and the new state. s_k = S + sum (x_(k+2M) - 2 x_(k+M) + x_k)
+    over x = [hist | v], t_k = T + sum s (two boxcars of M, cascaded, as running sums). The
+    compiled kernel when it is on, else :func:`_trapezoid_numpy`; exact integers either way."""
+    if KERNEL.on:
+        t, st = KERNEL.module.trapezoid(v, hist, state)
+        return np.frombuffer(t, np.int64).reshape(6, v.shape[1]), np.frombuffer(st, np.int64)
+    return _trapezoid_numpy(v, hist, state)
+
+
+def _trapezoid_numpy(v: np.ndarray, hist: np.ndarray,
+                     state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`trapezoid_run` in numpy: the reference of the compiled kernel's trapezoid."""
+    m, n = hist.shape[1] // 2, v.shape[1]
+    if n == 0:
+        return np.empty((6, 0), dtype=np.int64), np.array(state, dtype=np.int64)
+    x = np.concatenate([hist, v], axis=1)
+    s = x[:, 2 * m:] - x[:, m:m + n]  # exact integers: the order of the terms is free
+    s -= x[:, m:m + n]
+    s += x[:, :n]
+    np.cumsum(s, axis=1, out=s)
+    s += state[:6, None]
+    t = np.cumsum(s, axis=1)
+    t += state[6:, None]
+    return t, np.concatenate([s[:, -1], t[:, -1]])
 
 
 def block_moments(y_block: np.ndarray) -> tuple[list[float], list[float], list[float]]:
