@@ -123,29 +123,31 @@ static int need_f64_n3(const Py_buffer *v, const char *what) {
     return 0;
 }
 
-/* 0: done; 1: a NaN (left to the numpy reference, whose int64 cast of NaN is platform-defined). */
+/* 0: done; 1: a NaN (left to the numpy reference, whose int64 cast of NaN is platform-defined).
+ * One channel at a time: each output row is written in order. */
 static int quantize_core(const char *wb, const Py_ssize_t *wst, const char *fb, const Py_ssize_t *fst,
                          Py_ssize_t n, double sat_g, double sat_a, int64_t *out, uint8_t *forced) {
-    static const double clip[2] = {64.0, 256.0};                        /* GYRO_CLIP_RAD_S, ACCEL_CLIP_M_S2 */
-    static const double scale[2] = {4294967296.0, 1073741824.0};        /* 2^32, 2^30 */
-    const double sat[2] = {sat_g, sat_a};
-    for (Py_ssize_t i = 0; i < n; i++) {
-        uint8_t f = 0;
-        for (int c = 0; c < 6; c++) {
-            const int g = c < 3 ? 0 : 1;
-            const char *p = g == 0 ? wb + i * wst[0] + c * wst[1] : fb + i * fst[0] + (c - 3) * fst[1];
-            double x = *(const double *)p;
-            if (x != x)
-                return 1;
+    int nan = 0;
+    memset(forced, 0, (size_t)n);
+    for (int c = 0; c < 6; c++) {
+        const int g = c < 3;
+        const double clip = g ? 64.0 : 256.0;                 /* GYRO_CLIP_RAD_S, ACCEL_CLIP_M_S2 */
+        const double scale = g ? 4294967296.0 : 1073741824.0; /* 2^32, 2^30 */
+        const double sat = g ? sat_g : sat_a;
+        const char *p = g ? wb + c * wst[1] : fb + (c - 3) * fst[1];
+        const Py_ssize_t step = g ? wst[0] : fst[0];
+        int64_t *o = out + c * n;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            double x = *(const double *)(p + i * step);
             const double a = x < 0 ? -x : x;
-            if (a > clip[g] || a >= sat[g])
-                f = 1;
-            x = x < -clip[g] ? -clip[g] : (x > clip[g] ? clip[g] : x);
-            out[c * n + i] = (int64_t)(x * scale[g]); /* exact product, truncated toward zero */
+            nan |= x != x;
+            forced[i] |= (uint8_t)((a > clip) | (a >= sat));
+            x = x < -clip ? -clip : x;
+            x = x > clip ? clip : x;
+            o[i] = nan ? 0 : (int64_t)(x * scale); /* exact product, truncated toward zero */
         }
-        forced[i] = f;
     }
-    return 0;
+    return nan;
 }
 
 static PyObject *quantize(PyObject *self, PyObject *args) {
