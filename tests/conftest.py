@@ -8,6 +8,7 @@ the next. The profile is loaded always, not only when a CI variable is set: the 
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 settings.register_profile("fixed", derandomize=True, database=None, deadline=None,
@@ -15,3 +16,15 @@ settings.register_profile("fixed", derandomize=True, database=None, deadline=Non
 settings.register_profile("explore", derandomize=False, deadline=None, max_examples=500,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fixed"))
+
+
+@pytest.fixture
+def restore_detect_kernel():
+    """Tests that switch the detector's compiled kernel (companion.detect.stats.KERNEL) on and
+    off leave the choice as they found it."""
+    from companion.detect import stats
+
+    prev = stats.KERNEL.on
+    yield
+    if stats.KERNEL.available:
+        stats.KERNEL.use(prev)

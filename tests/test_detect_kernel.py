@@ -26,14 +26,6 @@ needs_kernel = pytest.mark.skipif(
 )
 
 
-@pytest.fixture
-def restore_choice():
-    prev = stats.KERNEL.on
-    yield
-    if stats.KERNEL.available:
-        stats.KERNEL.use(prev)
-
-
 def _same(a, b) -> None:
     if a is None or b is None:
         assert a is None and b is None
@@ -71,7 +63,7 @@ def test_block_sums_equal_the_numpy_reference(k, b, offset, bits, level, line, s
 @needs_kernel
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(k=st.integers(1, 5), b=st.integers(2, 64), seed=st.integers(0, 2**32 - 1), line=st.booleans())
-def test_block_moments_many_is_bit_for_bit_the_same(restore_choice, k, b, seed, line):
+def test_block_moments_many_is_bit_for_bit_the_same(restore_detect_kernel, k, b, seed, line):
     rng = np.random.default_rng(seed)
     w = rng.normal(0.0, 1e-4, size=(k * b, 3)) + rng.normal(0, 1e-3, 3)
     f = rng.normal(0.0, 1e-3, size=(k * b, 3)) + np.array([0.0, 0.0, -9.81])
@@ -93,7 +85,7 @@ def test_the_kernel_refuses_what_is_not_an_int64_block_array():
 
 
 @pytest.mark.skipif(not (stats.KERNEL.available and reader.kernel_available()), reason="kernels not built")
-def test_a_whole_replay_is_the_same_with_the_kernels_and_without(restore_choice):
+def test_a_whole_replay_is_the_same_with_the_kernels_and_without(restore_detect_kernel):
     cfg = load_config(ROOT / "configs" / "sample.toml")
     log = ROOT / "sitl_replay" / "data" / "sample_nav.tlog"
     prev = reader.use_kernel(True)

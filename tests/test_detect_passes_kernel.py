@@ -24,14 +24,6 @@ needs_kernel = pytest.mark.skipif(
 KERNEL = stats.KERNEL.module
 
 
-@pytest.fixture
-def restore_choice():
-    prev = stats.KERNEL.on
-    yield
-    if stats.KERNEL.available:
-        stats.KERNEL.use(prev)
-
-
 def _kernel_quantize(w, f, sat_g, sat_a):
     got = KERNEL.quantize(w, f, sat_g, sat_a)
     if got is None:
@@ -67,7 +59,7 @@ def test_quantize_equals_the_numpy_reference(n, seed, edges, lsb, scale):
 
 
 @needs_kernel
-def test_quantize_leaves_a_nan_to_the_reference(restore_choice):
+def test_quantize_leaves_a_nan_to_the_reference(restore_detect_kernel):
     w = np.zeros((5, 3))
     w[3, 1] = np.nan
     f = np.zeros((5, 3))
@@ -121,7 +113,7 @@ def test_trapezoid_equals_the_numpy_reference(m, n, bits, seed):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(m=st.integers(1, 12), cuts=st.lists(st.integers(0, 40), min_size=1, max_size=5),
        seed=st.integers(0, 2**32 - 1), kernel=st.booleans())
-def test_lowpass_run_is_the_convolution_and_step(restore_choice, m, cuts, seed, kernel):
+def test_lowpass_run_is_the_convolution_and_step(restore_detect_kernel, m, cuts, seed, kernel):
     """Batches of any size (shorter and longer than the window): the trapezoid sum of the inputs
     (a direct convolution with taps 1 .. M .. 1 from zeros), and step()'s state afterwards."""
     if kernel and not stats.KERNEL.available:
@@ -146,7 +138,7 @@ def test_lowpass_run_is_the_convolution_and_step(restore_choice, m, cuts, seed, 
 @needs_kernel
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), level=st.floats(0.15, 1.2), lsb=st.booleans())
-def test_the_detector_decides_the_same_with_the_kernels_and_without(restore_choice, seed, level, lsb):
+def test_the_detector_decides_the_same_with_the_kernels_and_without(restore_detect_kernel, seed, level, lsb):
     """Rest, then three steps of specific force whose sizes straddle the motion threshold (at
     level 0.2 none of 30 seeds ended the rest, at 0.6 all did), plus a reading at saturation:
     the same transitions and the same whole state."""
