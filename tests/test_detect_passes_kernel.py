@@ -1,7 +1,7 @@
-"""The compiled quantiser and trapezoid (companion/detect/_kernel.c) against their references.
+"""The compiled trapezoid low-pass (companion/detect/_kernel.c) against its references.
 
-Truth: stats._quantize_numpy and stats._trapezoid_numpy (the kernels must give the same integers
-and flags, bit for bit), LowPass.step in plain Python integers and a direct convolution with the
+Truth: stats._trapezoid_numpy (the kernel must give the same integers, bit for bit, int64
+wrap-around included), LowPass.step in plain Python integers and a direct convolution with the
 trapezoid's taps (independent of both running-sum forms), and the detector's decisions and
 whole state (snapshot) with the kernels on and off, near the motion threshold.
 """
@@ -24,74 +24,24 @@ needs_kernel = pytest.mark.skipif(
 KERNEL = stats.KERNEL.module
 
 
-def _kernel_quantize(w, f, sat_g, sat_a):
-    got = KERNEL.quantize(w, f, sat_g, sat_a)
-    if got is None:
-        return None
-    return np.frombuffer(got[0], np.int64).reshape(6, w.shape[0]), np.frombuffer(got[1], np.bool_)
-
-
-# values around every boundary the quantiser has: the clip limits, a saturation level, zero
-_EDGES = [0.0, -0.0, 64.0, -64.0, 256.0, -256.0, np.nextafter(64.0, 65.0), np.nextafter(256.0, 0.0),
-          1e300, -1e300, np.inf, -np.inf, 5e-324, 2.0**-33, -(2.0**-31)]
+def _kernel_trapezoid(v, hist, state):
+    out = np.full((6, v.shape[1]), 7, np.int64)
+    return out, np.frombuffer(KERNEL.trapezoid(v, hist, state, out), np.int64)
 
 
 @needs_kernel
-@settings(max_examples=300, deadline=None)
-@given(n=st.integers(0, 60), seed=st.integers(0, 2**32 - 1), edges=st.booleans(),
-       lsb=st.sampled_from([0.0, 1e-3, 2.0**-10]), scale=st.sampled_from([1e-3, 1.0, 40.0, 300.0]))
-def test_quantize_equals_the_numpy_reference(n, seed, edges, lsb, scale):
-    """Columns of one (n, 6) array, as the ingestion hands them over (strided views)."""
-    rng = np.random.default_rng(seed)
-    x = rng.normal(0.0, scale, size=(n, 6))
-    if edges and n:
-        mask = rng.random((n, 6)) < 0.3
-        x[mask] = rng.choice(_EDGES, size=int(mask.sum()))
-    if lsb and n:  # readings right at the int16 saturation level
-        x[rng.integers(0, n), rng.integers(0, 6)] = stats.INT16_SATURATION_LSB * lsb
-    w, f = x[:, 3:], x[:, :3]
-    sat = stats.INT16_SATURATION_LSB * lsb if lsb else np.inf
-    got = _kernel_quantize(w, f, sat, sat)
-    want = stats._quantize_numpy(w, f, sat, sat)
-    assert got[0].dtype == want[0].dtype and got[1].dtype == want[1].dtype
-    assert np.array_equal(got[0], want[0])
-    assert np.array_equal(got[1], want[1])
-
-
-@needs_kernel
-def test_quantize_leaves_a_nan_to_the_reference(restore_detect_kernel):
-    w = np.zeros((5, 3))
-    w[3, 1] = np.nan
-    f = np.zeros((5, 3))
-    assert KERNEL.quantize(w, f, np.inf, np.inf) is None
-    with np.errstate(invalid="ignore"):  # numpy's cast of NaN, in both
-        stats.KERNEL.use(True)
-        got = stats.quantize(w, f)
-        stats.KERNEL.use(False)
-        want = stats.quantize(w, f)
-    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
-
-
-@needs_kernel
-def test_the_kernels_refuse_wrong_dtypes_and_shapes():
-    z3 = np.zeros((4, 3))
-    with pytest.raises(ValueError):
-        KERNEL.quantize(np.zeros((4, 3), dtype=np.float32), z3, np.inf, np.inf)
-    with pytest.raises(ValueError):
-        KERNEL.quantize(np.zeros((4, 2)), z3, np.inf, np.inf)
-    with pytest.raises(ValueError):
-        KERNEL.quantize(np.zeros((5, 3)), z3, np.inf, np.inf)
+def test_the_kernel_refuses_wrong_dtypes_and_shapes():
     v, h, s = np.zeros((6, 9), np.int64), np.zeros((6, 4), np.int64), np.zeros(12, np.int64)
+    t = np.zeros((6, 9), np.int64)
+    for args in [(v.astype(np.float64), h, s, t), (v[:5], h, s, t), (v, h[:, :3], s, t),  # 2M odd
+                 (v, h, s[:11], t), (v, h.astype(np.int32), s, t), (v, h, s, t[:, :8].copy()),
+                 (v, h, s, t.astype(np.float64))]:
+        with pytest.raises(ValueError):
+            KERNEL.trapezoid(*args)
+    with pytest.raises(BufferError):
+        KERNEL.trapezoid(v, h, s, bytes(8 * 54))  # read-only
     with pytest.raises(ValueError):
-        KERNEL.trapezoid(v.astype(np.float64), h, s)
-    with pytest.raises(ValueError):
-        KERNEL.trapezoid(v[:5], h, s)
-    with pytest.raises(ValueError):
-        KERNEL.trapezoid(v, h[:, :3], s)  # 2M must be even
-    with pytest.raises(ValueError):
-        KERNEL.trapezoid(v, h, s[:11])
-    with pytest.raises(ValueError):
-        KERNEL.trapezoid(v, h.astype(np.int32), s)
+        KERNEL.trapezoid(v, h, s, np.zeros((9, 6), np.int64).T)  # not C-contiguous
 
 
 @needs_kernel
@@ -104,10 +54,10 @@ def test_trapezoid_equals_the_numpy_reference(m, n, bits, seed):
     v = rng.integers(-spread, spread + 1, size=(n + 3, 6)).T[:, 1:n + 1]  # a strided view
     hist = rng.integers(-spread, spread + 1, size=(6, 2 * m))
     state = rng.integers(-(2**50), 2**50, size=12)
-    t, s = KERNEL.trapezoid(v, hist, state)
+    t, s = _kernel_trapezoid(v, hist, state)
     want_t, want_s = stats._trapezoid_numpy(v, hist, state)
-    assert np.array_equal(np.frombuffer(t, np.int64).reshape(6, n), want_t)
-    assert np.array_equal(np.frombuffer(s, np.int64), want_s)
+    assert np.array_equal(t, want_t)
+    assert np.array_equal(s, want_s)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -1,6 +1,7 @@
-/* Optional compiled kernels of companion/detect/stats.py: the integer sums of the block moments,
- * the quantiser and the trapezoid low-pass (each one's numpy reference is beside it in stats.py,
- * tested equal, bit for bit, in tests/test_detect_kernel.py).
+/* Optional compiled kernels of companion/detect/stats.py: the integer sums of the block moments
+ * and the trapezoid low-pass's running sums (each one's numpy reference is beside it in stats.py,
+ * tested equal, bit for bit, in tests/test_detect_kernel.py and tests/test_detect_passes_kernel.py).
+ * (A compiled quantiser was tried too: in a replay it was slower than numpy's SIMD passes.)
  *
  * block_sums(y, line) is stats._block_sums_numpy (the reference, kept beside it and tested equal
  * in tests/test_detect_kernel.py) for an int64 array y of shape (C, K, b), any strides: per
@@ -111,86 +112,20 @@ done:
     return ret;
 }
 
-/* A 2-D float64 buffer of shape (n, 3): 0, or -1 with ValueError set. */
-static int need_f64_n3(const Py_buffer *v, const char *what) {
-    const char *fmt = v->format ? v->format : "B";
+/* A writable C-contiguous int64 buffer of `size` bytes: 0, or -1 with ValueError (BufferError:
+ * read-only or not contiguous). */
+static int get_out(PyObject *o, Py_buffer *b, Py_ssize_t size, const char *what) {
+    if (PyObject_GetBuffer(o, b, PyBUF_CONTIG | PyBUF_FORMAT) < 0)
+        return -1;
+    const char *fmt = b->format ? b->format : "B";
     if (fmt[0] == '<' || fmt[0] == '=' || fmt[0] == '@')
         fmt++;
-    if (v->ndim != 2 || v->shape[1] != 3 || v->itemsize != 8 || strcmp(fmt, "d") != 0) {
-        PyErr_Format(PyExc_ValueError, "quantize: %s must be a float64 array of shape (n, 3)", what);
+    if (b->len != size || b->itemsize != 8 || (strcmp(fmt, "l") != 0 && strcmp(fmt, "q") != 0)) {
+        PyErr_Format(PyExc_ValueError, "%s: the output must be int64 of %zd bytes", what, size);
+        PyBuffer_Release(b);
         return -1;
     }
     return 0;
-}
-
-/* 0: done; 1: a NaN (left to the numpy reference, whose int64 cast of NaN is platform-defined).
- * One channel at a time: each output row is written in order. */
-static int quantize_core(const char *wb, const Py_ssize_t *wst, const char *fb, const Py_ssize_t *fst,
-                         Py_ssize_t n, double sat_g, double sat_a, int64_t *out, uint8_t *forced) {
-    int nan = 0;
-    memset(forced, 0, (size_t)n);
-    for (int c = 0; c < 6; c++) {
-        const int g = c < 3;
-        const double clip = g ? 64.0 : 256.0;                 /* GYRO_CLIP_RAD_S, ACCEL_CLIP_M_S2 */
-        const double scale = g ? 4294967296.0 : 1073741824.0; /* 2^32, 2^30 */
-        const double sat = g ? sat_g : sat_a;
-        const char *p = g ? wb + c * wst[1] : fb + (c - 3) * fst[1];
-        const Py_ssize_t step = g ? wst[0] : fst[0];
-        int64_t *o = out + c * n;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            double x = *(const double *)(p + i * step);
-            const double a = x < 0 ? -x : x;
-            nan |= x != x;
-            forced[i] |= (uint8_t)((a > clip) | (a >= sat));
-            x = x < -clip ? -clip : x;
-            x = x > clip ? clip : x;
-            o[i] = nan ? 0 : (int64_t)(x * scale); /* exact product, truncated toward zero */
-        }
-    }
-    return nan;
-}
-
-static PyObject *quantize(PyObject *self, PyObject *args) {
-    PyObject *wo, *fo;
-    double sat_g, sat_a;
-    if (!PyArg_ParseTuple(args, "OOdd", &wo, &fo, &sat_g, &sat_a))
-        return NULL;
-    Py_buffer w, f;
-    if (PyObject_GetBuffer(wo, &w, PyBUF_RECORDS_RO) < 0)
-        return NULL;
-    if (PyObject_GetBuffer(fo, &f, PyBUF_RECORDS_RO) < 0) {
-        PyBuffer_Release(&w);
-        return NULL;
-    }
-    PyObject *ret = NULL, *out = NULL, *forced = NULL;
-    if (need_f64_n3(&w, "omega") < 0 || need_f64_n3(&f, "f") < 0)
-        goto done;
-    const Py_ssize_t n = w.shape[0];
-    if (f.shape[0] != n) {
-        PyErr_SetString(PyExc_ValueError, "quantize: omega and f need the same number of rows");
-        goto done;
-    }
-    out = PyByteArray_FromStringAndSize(NULL, 8 * 6 * n);
-    forced = PyByteArray_FromStringAndSize(NULL, n);
-    if (out == NULL || forced == NULL)
-        goto done;
-    int nan;
-    Py_BEGIN_ALLOW_THREADS
-    nan = quantize_core((const char *)w.buf, w.strides, (const char *)f.buf, f.strides, n, sat_g, sat_a,
-                        (int64_t *)PyByteArray_AS_STRING(out), (uint8_t *)PyByteArray_AS_STRING(forced));
-    Py_END_ALLOW_THREADS
-    if (nan) {
-        ret = Py_None;
-        Py_INCREF(ret);
-        goto done;
-    }
-    ret = PyTuple_Pack(2, out, forced);
-done:
-    Py_XDECREF(out);
-    Py_XDECREF(forced);
-    PyBuffer_Release(&w);
-    PyBuffer_Release(&f);
-    return ret;
 }
 
 /* An int64 buffer of ndim dimensions: 0, or -1 with ValueError set. */
@@ -227,22 +162,21 @@ static void trapezoid_core(const char *vb, const Py_ssize_t *vst, Py_ssize_t n, 
 }
 
 static PyObject *trapezoid(PyObject *self, PyObject *args) {
-    PyObject *vo, *ho, *so;
-    if (!PyArg_ParseTuple(args, "OOO", &vo, &ho, &so))
+    PyObject *vo, *ho, *so, *oo;
+    if (!PyArg_ParseTuple(args, "OOOO", &vo, &ho, &so, &oo))
         return NULL;
-    Py_buffer v, h, s;
+    Py_buffer v, h, s, out;
+    int got = 0; /* buffers held: v, h, s, out in that order */
+    PyObject *ret = NULL, *st_out = NULL;
     if (PyObject_GetBuffer(vo, &v, PyBUF_RECORDS_RO) < 0)
-        return NULL;
-    if (PyObject_GetBuffer(ho, &h, PyBUF_RECORDS_RO) < 0) {
-        PyBuffer_Release(&v);
-        return NULL;
-    }
-    if (PyObject_GetBuffer(so, &s, PyBUF_RECORDS_RO) < 0) {
-        PyBuffer_Release(&v);
-        PyBuffer_Release(&h);
-        return NULL;
-    }
-    PyObject *ret = NULL, *out = NULL, *st_out = NULL;
+        goto done;
+    got = 1;
+    if (PyObject_GetBuffer(ho, &h, PyBUF_RECORDS_RO) < 0)
+        goto done;
+    got = 2;
+    if (PyObject_GetBuffer(so, &s, PyBUF_RECORDS_RO) < 0)
+        goto done;
+    got = 3;
     if (need_i64(&v, 2, "v") < 0 || need_i64(&h, 2, "hist") < 0 || need_i64(&s, 1, "state") < 0)
         goto done;
     if (v.shape[0] != 6 || h.shape[0] != 6 || h.shape[1] < 2 || h.shape[1] % 2 || s.shape[0] != 12) {
@@ -250,34 +184,40 @@ static PyObject *trapezoid(PyObject *self, PyObject *args) {
         goto done;
     }
     const Py_ssize_t n = v.shape[1];
+    if (get_out(oo, &out, 8 * 6 * n, "trapezoid") < 0)
+        goto done;
+    got = 4;
     int64_t st[12];
     for (int i = 0; i < 12; i++)
         st[i] = *(const int64_t *)((const char *)s.buf + i * s.strides[0]);
-    out = PyByteArray_FromStringAndSize(NULL, 8 * 6 * n);
     st_out = PyByteArray_FromStringAndSize(NULL, 8 * 12);
-    if (out == NULL || st_out == NULL)
+    if (st_out == NULL)
         goto done;
+    int64_t *st_new = (int64_t *)PyByteArray_AS_STRING(st_out);
     Py_BEGIN_ALLOW_THREADS
     trapezoid_core((const char *)v.buf, v.strides, n, (const char *)h.buf, h.strides, h.shape[1], st,
-                   (int64_t *)PyByteArray_AS_STRING(out), (int64_t *)PyByteArray_AS_STRING(st_out));
+                   (int64_t *)out.buf, st_new);
     Py_END_ALLOW_THREADS
-    ret = PyTuple_Pack(2, out, st_out);
+    ret = st_out;
+    st_out = NULL;
 done:
-    Py_XDECREF(out);
     Py_XDECREF(st_out);
-    PyBuffer_Release(&v);
-    PyBuffer_Release(&h);
-    PyBuffer_Release(&s);
+    if (got >= 4)
+        PyBuffer_Release(&out);
+    if (got >= 3)
+        PyBuffer_Release(&s);
+    if (got >= 2)
+        PyBuffer_Release(&h);
+    if (got >= 1)
+        PyBuffer_Release(&v);
     return ret;
 }
 
 static PyMethodDef methods[] = {
-    {"quantize", quantize, METH_VARARGS,
-     "quantize(omega, f, sat_g, sat_a) -> (channels int64 (6, n), forced bool (n,)) as bytearrays, or "
-     "None when some value is NaN; omega, f float64 (n, 3)."},
     {"trapezoid", trapezoid, METH_VARARGS,
-     "trapezoid(v, hist, state) -> (t int64 (6, n), state' int64 (12,)) as bytearrays; v int64 (6, n), "
-     "hist int64 (6, 2M) the last 2M inputs oldest first, state (S, T) int64 (12,)."},
+     "trapezoid(v, hist, state, out) -> state' int64 (12,) as a bytearray; v int64 (6, n), hist int64 "
+     "(6, 2M) the last 2M inputs oldest first, state (S, T) int64 (12,); writes t into out, int64 "
+     "(6, n) C-contiguous."},
     {"block_sums", block_sums, METH_VARARGS,
      "block_sums(y, line) -> (y0, y_min, y_max, shift, s1, s2, sk) as int64 bytearrays of (C, K), or "
      "None when some |y| >= 2^52; sk is zeros unless line."},

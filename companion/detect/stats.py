@@ -108,30 +108,16 @@ def quantize(omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray, gyro_lsb_rad_s: fl
     """Fixed-point channels, channel-major (6, n) int64, and a per-sample "forced motion" flag.
 
     Forced: a reading beyond the clip limits, or an int16 field at saturation (|x| >= 32767 LSB).
-    Truncation toward zero, exactly as ``int(x * 2**k)`` does for one sample. The compiled
-    kernel when it is on (one pass, no temporaries), else :func:`_quantize_numpy`, its reference.
+    Truncation toward zero, exactly as ``int(x * 2**k)`` does for one sample.
     """
     w = np.asarray(omega_b_rad_s, dtype=np.float64)
     f = np.asarray(f_b_m_s2, dtype=np.float64)
-    sat_g = INT16_SATURATION_LSB * gyro_lsb_rad_s if gyro_lsb_rad_s > 0.0 else math.inf
-    sat_a = INT16_SATURATION_LSB * accel_lsb_m_s2 if accel_lsb_m_s2 > 0.0 else math.inf
-    if KERNEL.on and w.ndim == 2 and w.shape[1:] == (3,) and f.shape == w.shape:
-        got = KERNEL.module.quantize(w, f, sat_g, sat_a)
-        if got is not None:  # None: a NaN, whose int64 cast is numpy's (platform-defined)
-            n = w.shape[0]
-            return (np.frombuffer(got[0], np.int64).reshape(6, n),
-                    np.frombuffer(got[1], np.bool_))
-    return _quantize_numpy(w, f, sat_g, sat_a)
-
-
-def _quantize_numpy(w: np.ndarray, f: np.ndarray, sat_g: float,
-                    sat_a: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`quantize` of float64 (n, 3) arrays with the saturation magnitudes (inf: none): the
-    reference of the compiled companion/detect/_kernel.c quantize (tests/test_detect_kernel.py)."""
     n = w.shape[0]
     x = np.empty((6, n))  # channel-major: the reductions below run over 6 long rows
     x[:3] = w.T
     x[3:] = f.T
+    sat_g = INT16_SATURATION_LSB * gyro_lsb_rad_s if gyro_lsb_rad_s > 0.0 else math.inf
+    sat_a = INT16_SATURATION_LSB * accel_lsb_m_s2 if accel_lsb_m_s2 > 0.0 else math.inf
     # screen: the largest magnitudes (4 reductions) tell whether any sample can be forced at all
     big_g = max(float(x[:3].max()), -float(x[:3].min())) if n else 0.0
     big_a = max(float(x[3:].max()), -float(x[3:].min())) if n else 0.0
@@ -156,8 +142,8 @@ def trapezoid_run(v: np.ndarray, hist: np.ndarray, state: np.ndarray) -> tuple[n
     over x = [hist | v], t_k = T + sum s (two boxcars of M, cascaded, as running sums). The
     compiled kernel when it is on, else :func:`_trapezoid_numpy`; exact integers either way."""
     if KERNEL.on:
-        t, st = KERNEL.module.trapezoid(v, hist, state)
-        return np.frombuffer(t, np.int64).reshape(6, v.shape[1]), np.frombuffer(st, np.int64)
+        t = np.empty((6, v.shape[1]), np.int64)
+        return t, np.frombuffer(KERNEL.module.trapezoid(v, hist, state, t), np.int64)
     return _trapezoid_numpy(v, hist, state)
 
 
