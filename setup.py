@@ -2,8 +2,9 @@
 
 companion/wire/_kernel.c: the tlog reader's frame scan and row decode (reference:
 companion/wire/reader.py); companion/detect/_kernel.c: the integer sums of the detector's block
-moments (reference: companion/detect/stats.py). optional=True: without a working C compiler the
-build warns and goes on, and the numpy references, which compute the same results, run instead.
+moments and its trapezoid low-pass (references: companion/detect/stats.py). optional=True:
+without a working C compiler the build warns and goes on, and the numpy references, which
+compute the same results, run instead.
 """
 
 from setuptools import Extension, setup
