@@ -1,4 +1,7 @@
-/* Optional compiled kernel of companion/detect/stats.py: the integer sums of the block moments.
+/* Optional compiled kernels of companion/detect/stats.py: the integer sums of the block moments
+ * and the trapezoid low-pass's running sums (each one's numpy reference is beside it in stats.py,
+ * tested equal, bit for bit, in tests/test_detect_kernel.py and tests/test_detect_passes_kernel.py).
+ * (A compiled quantiser was tried too: in a replay it was slower than numpy's SIMD passes.)
  *
  * block_sums(y, line) is stats._block_sums_numpy (the reference, kept beside it and tested equal
  * in tests/test_detect_kernel.py) for an int64 array y of shape (C, K, b), any strides: per
@@ -109,7 +112,112 @@ done:
     return ret;
 }
 
+/* A writable C-contiguous int64 buffer of `size` bytes: 0, or -1 with ValueError (BufferError:
+ * read-only or not contiguous). */
+static int get_out(PyObject *o, Py_buffer *b, Py_ssize_t size, const char *what) {
+    if (PyObject_GetBuffer(o, b, PyBUF_CONTIG | PyBUF_FORMAT) < 0)
+        return -1;
+    const char *fmt = b->format ? b->format : "B";
+    if (fmt[0] == '<' || fmt[0] == '=' || fmt[0] == '@')
+        fmt++;
+    if (b->len != size || b->itemsize != 8 || (strcmp(fmt, "l") != 0 && strcmp(fmt, "q") != 0)) {
+        PyErr_Format(PyExc_ValueError, "%s: the output must be int64 of %zd bytes", what, size);
+        PyBuffer_Release(b);
+        return -1;
+    }
+    return 0;
+}
+
+/* An int64 buffer of ndim dimensions: 0, or -1 with ValueError set. */
+static int need_i64(const Py_buffer *v, int ndim, const char *what) {
+    const char *fmt = v->format ? v->format : "B";
+    if (fmt[0] == '<' || fmt[0] == '=' || fmt[0] == '@')
+        fmt++;
+    if (v->ndim != ndim || v->itemsize != 8 || (strcmp(fmt, "l") != 0 && strcmp(fmt, "q") != 0)) {
+        PyErr_Format(PyExc_ValueError, "trapezoid: %s must be an int64 array of %d dimensions", what, ndim);
+        return -1;
+    }
+    return 0;
+}
+
+/* The trapezoid's recurrence over x = [hist | v] (hist: the last 2M inputs, oldest first):
+ * s_k = S + sum_(j<=k) (x_(k+2M) - 2 x_(k+M) + x_k), t_k = T + sum_(j<=k) s_j, in unsigned
+ * arithmetic (numpy's int64 wraps the same way; within the detector's range nothing wraps). */
+static void trapezoid_core(const char *vb, const Py_ssize_t *vst, Py_ssize_t n, const char *hb,
+                           const Py_ssize_t *hst, Py_ssize_t m2, const int64_t *st, int64_t *t, int64_t *st_out) {
+    const Py_ssize_t m = m2 / 2;
+    for (int c = 0; c < 6; c++) {
+        uint64_t s = (uint64_t)st[c], tt = (uint64_t)st[6 + c];
+        const char *vc = vb + c * vst[0], *hc = hb + c * hst[0];
+#define X(k) ((k) < m2 ? *(const int64_t *)(hc + (k) * hst[1]) : *(const int64_t *)(vc + ((k) - m2) * vst[1]))
+        for (Py_ssize_t k = 0; k < n; k++) {
+            s += (uint64_t)X(k + m2) - 2 * (uint64_t)X(k + m) + (uint64_t)X(k);
+            tt += s;
+            t[c * n + k] = (int64_t)tt;
+        }
+#undef X
+        st_out[c] = (int64_t)s;
+        st_out[6 + c] = (int64_t)tt;
+    }
+}
+
+static PyObject *trapezoid(PyObject *self, PyObject *args) {
+    PyObject *vo, *ho, *so, *oo;
+    if (!PyArg_ParseTuple(args, "OOOO", &vo, &ho, &so, &oo))
+        return NULL;
+    Py_buffer v, h, s, out;
+    int got = 0; /* buffers held: v, h, s, out in that order */
+    PyObject *ret = NULL, *st_out = NULL;
+    if (PyObject_GetBuffer(vo, &v, PyBUF_RECORDS_RO) < 0)
+        goto done;
+    got = 1;
+    if (PyObject_GetBuffer(ho, &h, PyBUF_RECORDS_RO) < 0)
+        goto done;
+    got = 2;
+    if (PyObject_GetBuffer(so, &s, PyBUF_RECORDS_RO) < 0)
+        goto done;
+    got = 3;
+    if (need_i64(&v, 2, "v") < 0 || need_i64(&h, 2, "hist") < 0 || need_i64(&s, 1, "state") < 0)
+        goto done;
+    if (v.shape[0] != 6 || h.shape[0] != 6 || h.shape[1] < 2 || h.shape[1] % 2 || s.shape[0] != 12) {
+        PyErr_SetString(PyExc_ValueError, "trapezoid: need v (6, n), hist (6, 2M) with M >= 1, state (12,)");
+        goto done;
+    }
+    const Py_ssize_t n = v.shape[1];
+    if (get_out(oo, &out, 8 * 6 * n, "trapezoid") < 0)
+        goto done;
+    got = 4;
+    int64_t st[12];
+    for (int i = 0; i < 12; i++)
+        st[i] = *(const int64_t *)((const char *)s.buf + i * s.strides[0]);
+    st_out = PyByteArray_FromStringAndSize(NULL, 8 * 12);
+    if (st_out == NULL)
+        goto done;
+    int64_t *st_new = (int64_t *)PyByteArray_AS_STRING(st_out);
+    Py_BEGIN_ALLOW_THREADS
+    trapezoid_core((const char *)v.buf, v.strides, n, (const char *)h.buf, h.strides, h.shape[1], st,
+                   (int64_t *)out.buf, st_new);
+    Py_END_ALLOW_THREADS
+    ret = st_out;
+    st_out = NULL;
+done:
+    Py_XDECREF(st_out);
+    if (got >= 4)
+        PyBuffer_Release(&out);
+    if (got >= 3)
+        PyBuffer_Release(&s);
+    if (got >= 2)
+        PyBuffer_Release(&h);
+    if (got >= 1)
+        PyBuffer_Release(&v);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
+    {"trapezoid", trapezoid, METH_VARARGS,
+     "trapezoid(v, hist, state, out) -> state' int64 (12,) as a bytearray; v int64 (6, n), hist int64 "
+     "(6, 2M) the last 2M inputs oldest first, state (S, T) int64 (12,); writes t into out, int64 "
+     "(6, n) C-contiguous."},
     {"block_sums", block_sums, METH_VARARGS,
      "block_sums(y, line) -> (y0, y_min, y_max, shift, s1, s2, sk) as int64 bytearrays of (C, K), or "
      "None when some |y| >= 2^52; sk is zeros unless line."},
@@ -117,6 +225,6 @@ static PyMethodDef methods[] = {
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
-                                    "Compiled integer sums of the detector's block moments.", -1, methods};
+                                    "Compiled per-sample passes of the stationarity detector.", -1, methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }

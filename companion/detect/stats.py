@@ -135,6 +135,35 @@ def quantize(omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray, gyro_lsb_rad_s: fl
     return x.astype(np.int64), forced
 
 
+def trapezoid_run(v: np.ndarray, hist: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The trapezoid low-pass (companion.detect.parts.LowPass) over a (6, n) int64 batch v, from
+    hist (6, 2M) int64, the last 2M inputs oldest first, and state (12,) int64, the running sums
+    S then T: returns T (6, n) and the new state. s_k = S + sum (x_(k+2M) - 2 x_(k+M) + x_k)
+    over x = [hist | v], t_k = T + sum s (two boxcars of M, cascaded, as running sums). The
+    compiled kernel when it is on, else :func:`_trapezoid_numpy`; exact integers either way."""
+    if KERNEL.on:
+        t = np.empty((6, v.shape[1]), np.int64)
+        return t, np.frombuffer(KERNEL.module.trapezoid(v, hist, state, t), np.int64)
+    return _trapezoid_numpy(v, hist, state)
+
+
+def _trapezoid_numpy(v: np.ndarray, hist: np.ndarray,
+                     state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`trapezoid_run` in numpy: the reference of the compiled kernel's trapezoid."""
+    m, n = hist.shape[1] // 2, v.shape[1]
+    if n == 0:
+        return np.empty((6, 0), dtype=np.int64), np.array(state, dtype=np.int64)
+    x = np.concatenate([hist, v], axis=1)
+    s = x[:, 2 * m:] - x[:, m:m + n]  # exact integers: the order of the terms is free
+    s -= x[:, m:m + n]
+    s += x[:, :n]
+    np.cumsum(s, axis=1, out=s)
+    s += state[:6, None]
+    t = np.cumsum(s, axis=1)
+    t += state[6:, None]
+    return t, np.concatenate([s[:, -1], t[:, -1]])
+
+
 def block_moments(y_block: np.ndarray) -> tuple[list[float], list[float], list[float]]:
     """Per-channel mean, variance and variance about a straight-line fit of an int64 (6, b) block.
 
