@@ -17,10 +17,14 @@ ENV = "COMPANION_KERNEL"
 class Kernel:
     """One compiled module: .module is None when not built; .on says whether it is used."""
 
-    def __init__(self, module_name: str) -> None:
+    def __init__(self, module_name: str, functions: tuple[str, ...]) -> None:
         try:
             self.module = importlib.import_module(module_name)
         except ImportError:
+            self.module = None
+        # a stale build (a checkout whose .c gained a function since its last build_ext) counts
+        # as not built: the numpy references run, and tests/test_wire_kernel.py says to rebuild
+        if self.module is not None and not all(hasattr(self.module, f) for f in functions):
             self.module = None
         self.on = self.module is not None and os.environ.get(ENV, "").lower() != "numpy"
 

@@ -115,3 +115,16 @@ def test_the_exact_range_ends_where_the_reference_says(value):
     want = stats._block_sums_numpy(y3, True)
     assert (want is None) == (abs(value) >= 2**52)
     _same(stats._block_sums_kernel(y3, True), want)
+
+
+def test_a_stale_build_counts_as_not_built(monkeypatch):
+    """A .so built before its .c gained a function must not be called (AttributeError mid-replay):
+    the Kernel treats it as absent, so the numpy reference runs; the environment switch too."""
+    from companion._kernels import ENV, Kernel
+
+    assert not Kernel("companion.detect._kernel", ("block_sums", "no_such_function")).available
+    assert not Kernel("companion.no_such_kernel", ()).on
+    if stats.KERNEL.available:
+        monkeypatch.setenv(ENV, "numpy")
+        k = Kernel("companion.detect._kernel", ("block_sums", "trapezoid"))
+        assert k.available and not k.on

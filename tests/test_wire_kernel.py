@@ -44,8 +44,9 @@ def test_the_kernels_are_built_where_a_compiler_is():
     this, a build that failed quietly would only show as skipped kernel tests and a slow replay."""
     from companion.detect import stats
 
-    assert reader.kernel_available(), "companion/wire/_kernel.c did not build: see pip install -v -e ."
-    assert stats.KERNEL.available, "companion/detect/_kernel.c did not build: see pip install -v -e ."
+    rebuild = "did not build, or is stale: python setup.py build_ext --inplace (or pip install -v -e .)"
+    assert reader.kernel_available(), f"companion/wire/_kernel.c {rebuild}"
+    assert stats.KERNEL.available, f"companion/detect/_kernel.c {rebuild}"
 
 
 @pytest.fixture

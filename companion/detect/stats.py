@@ -262,7 +262,7 @@ def _block_sums_kernel(y_blocks: np.ndarray, line: bool) -> tuple | None:
     return y0, y_min, y_max, sh, s1, s2, sk if line else None
 
 
-KERNEL = Kernel("companion.detect._kernel")
+KERNEL = Kernel("companion.detect._kernel", ("block_sums", "trapezoid"))
 
 
 def _moments_many(y_blocks: np.ndarray, line: bool) -> _ManyMoments | None:

@@ -427,7 +427,7 @@ def _scan_kernel(
     )
 
 
-_K = Kernel("companion.wire._kernel")
+_K = Kernel("companion.wire._kernel", ("configure", "scan", "decode"))
 if _K.module is not None:
     _K.module.configure(_INDEX16.tobytes(), _FULL_X.tobytes(), _BASE_X.tobytes(), _CRC_EXTRA_X.tobytes())
 _KERNEL = _K.module
