@@ -484,10 +484,10 @@ class _Carry:
             return None, self.why_not
         if self.start is None:
             return None, "was sighted at a rest whose attitude is unknown"
-        t, w, f, _ = self.rows.pop(self.rows.size)
+        t, w, f, real = self.rows.pop(self.rows.size)
         try:
             with np.errstate(all="ignore"):  # a reading beyond any sensor: NaN, not followed
-                return integrate_motion(t, w, f, self.start, self.errors), ""
+                return integrate_motion(t, w, f, self.start, self.errors, real), ""
         except (ValueError, np.linalg.LinAlgError) as exc:
             return None, f"was sighted before a motion that could not be integrated ({exc})"
 

@@ -99,3 +99,51 @@ def test_bad_samples_are_refused_in_words():
         integrate_motion(t, np.zeros((3, 3)), np.tile([0.0, 0.0, -9.81], (3, 1)), start, errors)
     with pytest.raises(ValueError, match="n >= 2"):
         integrate_motion(t[:1], np.zeros((1, 3)), np.zeros((1, 3)), start, errors)
+
+
+def test_filled_samples_widen_the_turn_by_what_they_missed(taxi):
+    """Angular vibration (the rate of a white wobble angle: 0.3 deg/s rms at 200 Hz, no drift of
+    its own, so none of it is in the sensor's noise density) and 11 % of the samples lost at
+    random, each filled by linear interpolation from the nearest real ones (what no model beats
+    on such vibration). The turn's error over 120 draws, in its own sigma: honest when the fills
+    are named (rms within 0.5-1.25, none beyond 4); taken as data, the fills' errors (dt x the
+    vibration each, which no longer cancels) make the same draws' rms above 3."""
+    tr, i0, i1, _, turn = taxi
+    rng = np.random.default_rng(7)
+    dt = 1.0 / RATE_HZ
+    sd_angle_rad = math.radians(0.3) * dt / math.sqrt(2.0)  # rate = d(angle)/dt: sd 0.3 deg/s
+    errors = ImuErrors(0.0, 0.0, 0.0, 0.0, 1e-16, 1e-12)
+    f_rest = tr.f_b_m_s2[i0]
+    start = RestAttitude(tr.lat_rad[i0], math.atan2(-f_rest[1], -f_rest[2]),
+                         math.atan2(f_rest[0], math.hypot(f_rest[1], f_rest[2])), tr.yaw_rad[i0],
+                         math.radians(0.01), float(np.linalg.norm(f_rest)))
+    t = tr.t_s[i0:i1]
+    f = tr.f_b_m_s2[i0:i1]
+    z_named, z_data = [], []
+    for _ in range(120):
+        wobble = rng.normal(0.0, sd_angle_rad, (t.shape[0] + 1, 3))
+        w = tr.omega_ib_b_rad_s[i0:i1] + np.diff(wobble, axis=0) / dt
+        real = rng.random(t.shape[0]) >= 0.11
+        real[[0, 1, -2, -1]] = True
+        filled = w.copy()
+        lost = np.flatnonzero(~real)
+        for k in range(3):
+            filled[lost, k] = np.interp(t[lost], t[real], w[real, k])
+        named = integrate_motion(t, filled, f, start, errors, real)
+        data = integrate_motion(t, filled, f, start, errors)
+        z_named.append((named.turn_rad - turn) / named.sigma_turn_rad)
+        z_data.append((data.turn_rad - turn) / data.sigma_turn_rad)
+    rms = lambda z: float(np.sqrt(np.mean(np.square(z))))  # noqa: E731
+    assert 0.5 <= rms(z_named) <= 1.25 and max(np.abs(z_named)) < 4.0, (rms(z_named), max(np.abs(z_named)))
+    assert rms(z_data) > 3.0, rms(z_data)
+
+
+def test_a_motion_with_too_few_samples_in_a_row_is_refused_in_words(taxi):
+    tr, i0, i1, _, _ = taxi
+    real = np.zeros(i1 - i0, bool)
+    real[::2] = True  # every other sample lost: no three in a row to measure what was missed
+    f_rest = tr.f_b_m_s2[i0]
+    start = RestAttitude(tr.lat_rad[i0], 0.0, 0.0, tr.yaw_rad[i0], 0.01, float(np.linalg.norm(f_rest)))
+    with pytest.raises(ValueError, match="too few samples arrived"):
+        integrate_motion(tr.t_s[i0:i1], tr.omega_ib_b_rad_s[i0:i1], tr.f_b_m_s2[i0:i1], start,
+                         ImuErrors(0.0, 0.0, 0.0, 0.0, 1e-14, 1e-12), real)

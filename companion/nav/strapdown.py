@@ -131,9 +131,41 @@ def _cumtrapz(y: np.ndarray, dt: np.ndarray) -> np.ndarray:
     return out
 
 
-def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: ImuErrors) -> Motion:
+def fill_noise_psd(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> float:
+    """The white-noise density (per axis, x's unit^2 s) that the samples which did not arrive add
+    to an integral of x (n, 3) over t_s, when they were filled (companion.stream.gapfill).
+
+    A fill's error e_k enters the trapezoid integral as dt e_k. Its variance is taken as that of
+    linear interpolation from its neighbours, d_k = x_k - (x_(k-1) + x_(k+1)) / 2, measured on the
+    real samples whose neighbours arrived too (an AR fill is built to do better; broadband
+    vibration, which no model predicts, makes them equal). The fills of one run of m may share
+    their error: var(sum of m) <= m^2 var (Cauchy-Schwarz), whatever they share; runs are taken
+    as independent. The total V over the motion, spread as white noise of density V / T, enters
+    the integrals like the sensor's own noise. The largest axis serves all three (a bound)."""
+    if real is None:
+        return 0.0
+    real = np.asarray(real, dtype=bool)
+    lost = ~real
+    if not lost.any():
+        return 0.0
+    trio = real[1:-1] & real[:-2] & real[2:]
+    d = (x[1:-1] - 0.5 * (x[:-2] + x[2:]))[trio]
+    if d.shape[0] < 3:  # nothing to measure the signal's roughness on
+        raise ValueError("too few samples arrived in a row to tell what the lost ones missed")
+    var_d = float(np.max(np.mean(d * d, axis=0)))
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], lost.astype(np.int8), [0]))))
+    runs = edges[1::2] - edges[::2]  # lengths of the runs of fills
+    period_s = float(np.median(np.diff(t_s)))
+    duration_s = float(t_s[-1] - t_s[0])
+    return float(np.sum(runs.astype(float) ** 2)) * period_s**2 * var_d / duration_s
+
+
+def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: ImuErrors,
+                     real: np.ndarray | None = None) -> Motion:
     """The motion over the samples (t_s (n,), omega (n, 3), f (n, 3)) that begin at one rest and
-    end at the next, with its covariance (module docstring). n >= 2, times increasing."""
+    end at the next, with its covariance (module docstring). n >= 2, times increasing. real (n,)
+    bool: which samples arrived (None: all); the others are fills, whose errors add white noise
+    (fill_noise_psd) to the gyro's and the accelerometers'."""
     t = np.asarray(t_s, dtype=float)
     w = np.asarray(omega_b_rad_s, dtype=float)
     f = np.asarray(f_b_m_s2, dtype=float)
@@ -187,7 +219,8 @@ def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: 
                      + [errors.gyro_bias_rad_s**2] * 3)
     j = np.vstack([jp, jv])  # (6, 7)
     cov = (j * s_var) @ j.T
-    qa, qg = errors.accel_psd_m2_s3, errors.gyro_psd_rad2_s
+    qa = errors.accel_psd_m2_s3 + fill_noise_psd(t, f, real)
+    qg = errors.gyro_psd_rad2_s + fill_noise_psd(t, w, real)
     tt = duration
     noise = np.array([[qa * tt**3 / 3 + g**2 * qg * tt**5 / 20, qa * tt**2 / 2 + g**2 * qg * tt**4 / 8],
                       [qa * tt**2 / 2 + g**2 * qg * tt**4 / 8, qa * tt + g**2 * qg * tt**3 / 3]])
