@@ -140,8 +140,8 @@ def fill_noise_psd(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> f
     real samples whose neighbours arrived too (an AR fill is built to do better; broadband
     vibration, which no model predicts, makes them equal). The fills of one run of m may share
     their error: var(sum of m) <= m^2 var (Cauchy-Schwarz), whatever they share; runs are taken
-    as independent. The total V over the motion, spread as white noise of density V / T, enters
-    the integrals like the sensor's own noise. The largest axis serves all three (a bound)."""
+    as independent. The total V over the motion, spread as white noise of density V / T, adds to
+    the turn's variance as the gyro's own noise does. The largest axis serves all three (a bound)."""
     if real is None:
         return 0.0
     real = np.asarray(real, dtype=bool)
@@ -164,8 +164,8 @@ def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: 
                      real: np.ndarray | None = None) -> Motion:
     """The motion over the samples (t_s (n,), omega (n, 3), f (n, 3)) that begin at one rest and
     end at the next, with its covariance (module docstring). n >= 2, times increasing. real (n,)
-    bool: which samples arrived (None: all); the others are fills, whose errors add white noise
-    (fill_noise_psd) to the gyro's and the accelerometers'."""
+    bool: which samples arrived (None: all); the others are fills, whose errors widen the turn
+    (fill_noise_psd)."""
     t = np.asarray(t_s, dtype=float)
     w = np.asarray(omega_b_rad_s, dtype=float)
     f = np.asarray(f_b_m_s2, dtype=float)
@@ -219,8 +219,7 @@ def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: 
                      + [errors.gyro_bias_rad_s**2] * 3)
     j = np.vstack([jp, jv])  # (6, 7)
     cov = (j * s_var) @ j.T
-    qa = errors.accel_psd_m2_s3 + fill_noise_psd(t, f, real)
-    qg = errors.gyro_psd_rad2_s + fill_noise_psd(t, w, real)
+    qa, qg = errors.accel_psd_m2_s3, errors.gyro_psd_rad2_s
     tt = duration
     noise = np.array([[qa * tt**3 / 3 + g**2 * qg * tt**5 / 20, qa * tt**2 / 2 + g**2 * qg * tt**4 / 8],
                       [qa * tt**2 / 2 + g**2 * qg * tt**4 / 8, qa * tt + g**2 * qg * tt**3 / 3]])
@@ -237,7 +236,10 @@ def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: 
     chi2 = float(v_end @ np.linalg.solve(p_vv, v_end))
 
     # the heading's error accrued on the way: (G(T) b_g)_D, angle random walk, scale factor
-    var_turn = (float(np.sum(big_g[-1, 2] ** 2)) * errors.gyro_bias_rad_s**2 + qg * tt
-                + (errors.gyro_scale * turned) ** 2)
+    # and what the gyro's fills missed (fill_noise_psd). Only here: the velocity at the second
+    # rest is tested against the sensors' own errors, so a motion whose fills moved it off (1.5 m/s
+    # after a 51 s drive at 13 % loss) stays "not followed" rather than followed more loosely.
+    var_turn = (float(np.sum(big_g[-1, 2] ** 2)) * errors.gyro_bias_rad_s**2
+                + (qg + fill_noise_psd(t, w, real)) * tt + (errors.gyro_scale * turned) ** 2)
     cov_ne = 0.5 * (cov_p[:2, :2] + cov_p[:2, :2].T)
     return Motion(duration, p_cond[:2].copy(), cov_ne, turn, math.sqrt(var_turn), v_end.copy(), chi2)
