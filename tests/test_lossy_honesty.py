@@ -132,13 +132,15 @@ def test_a_quiet_rest_through_bursty_loss_stays_one_rest():
 
 def lossy_fixes(kind: str, fraction: float, masks: range):
     """The intact fix of one vibrating 150 s rest and its lossy fixes, one per loss pattern; each
-    lossy rest spans the intact one."""
+    lossy rest is whole: it spans the intact one but for a late start of at most 2 s (a gap
+    while the rest is being acquired empties the settle ring: StationarityDetector.resume; bursty
+    mask 605 starts 1.45 s late)."""
     t, w, f, _, _ = rest(5, 150.0)
     st = settings()
     ref = main_fix(replay(st, t, w, f, np.ones(t.shape[0], bool)))
     fixes = [main_fix(replay(st, t, w, f, kept(t.shape[0], kind, fraction, k))) for k in masks]
     for fix in fixes:
-        assert abs(fix.t_end_s - fix.t_start_s - (ref.t_end_s - ref.t_start_s)) < 1.0
+        assert -1.0 < fix.t_start_s - ref.t_start_s < 2.0 and abs(fix.t_end_s - ref.t_end_s) < 1.0
     return ref, fixes
 
 
