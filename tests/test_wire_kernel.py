@@ -216,12 +216,12 @@ def test_imu_values_decode_as_pymavlink_does(restore_choice):
 def test_crc_equals_pymavlink(data, extra):
     ref = mavutil.mavlink.x25crc(data)
     ref.accumulate(bytes([extra]))
-    assert reader._KERNEL.crc(data, extra) == ref.crc
+    assert reader._K.module.crc(data, extra) == ref.crc
 
 
 @needs_kernel
 def test_out_of_bounds_requests_are_refused():
-    k = reader._KERNEL
+    k = reader._K.module
     buf = _padded(TLOG[:1000])
     with pytest.raises(ValueError):
         k.scan(buf, len(buf) + 1, 0, 0, True, 8)

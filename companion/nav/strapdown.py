@@ -131,17 +131,16 @@ def _cumtrapz(y: np.ndarray, dt: np.ndarray) -> np.ndarray:
     return out
 
 
-def fill_noise_psd(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> float:
-    """The white-noise density (per axis, x's unit^2 s) that the samples which did not arrive add
-    to an integral of x (n, 3) over t_s, when they were filled (companion.stream.gapfill).
+def fill_variance(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> float:
+    """The variance (per axis, (x's unit x s)^2) that the samples which did not arrive add to an
+    integral of x (n, 3) over t_s, when they were filled (companion.stream.gapfill).
 
     A fill's error e_k enters the trapezoid integral as dt e_k. Its variance is taken as that of
     linear interpolation from its neighbours, d_k = x_k - (x_(k-1) + x_(k+1)) / 2, measured on the
     real samples whose neighbours arrived too (an AR fill is built to do better; broadband
     vibration, which no model predicts, makes them equal). The fills of one run of m may share
     their error: var(sum of m) <= m^2 var (Cauchy-Schwarz), whatever they share; runs are taken
-    as independent. The total V over the motion, spread as white noise of density V / T, adds to
-    the turn's variance as the gyro's own noise does. The largest axis serves all three (a bound)."""
+    as independent. The largest axis serves all three (a bound)."""
     if real is None:
         return 0.0
     real = np.asarray(real, dtype=bool)
@@ -156,8 +155,7 @@ def fill_noise_psd(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> f
     edges = np.flatnonzero(np.diff(np.concatenate(([0], lost.astype(np.int8), [0]))))
     runs = edges[1::2] - edges[::2]  # lengths of the runs of fills
     period_s = float(np.median(np.diff(t_s)))
-    duration_s = float(t_s[-1] - t_s[0])
-    return float(np.sum(runs.astype(float) ** 2)) * period_s**2 * var_d / duration_s
+    return float(np.sum(runs.astype(float) ** 2)) * period_s**2 * var_d
 
 
 def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: ImuErrors,
@@ -165,7 +163,7 @@ def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: 
     """The motion over the samples (t_s (n,), omega (n, 3), f (n, 3)) that begin at one rest and
     end at the next, with its covariance (module docstring). n >= 2, times increasing. real (n,)
     bool: which samples arrived (None: all); the others are fills, whose errors widen the turn
-    (fill_noise_psd)."""
+    (fill_variance)."""
     t = np.asarray(t_s, dtype=float)
     w = np.asarray(omega_b_rad_s, dtype=float)
     f = np.asarray(f_b_m_s2, dtype=float)
@@ -236,10 +234,10 @@ def integrate_motion(t_s, omega_b_rad_s, f_b_m_s2, start: RestAttitude, errors: 
     chi2 = float(v_end @ np.linalg.solve(p_vv, v_end))
 
     # the heading's error accrued on the way: (G(T) b_g)_D, angle random walk, scale factor
-    # and what the gyro's fills missed (fill_noise_psd). Only here: the velocity at the second
+    # and what the gyro's fills missed (fill_variance). Only here: the velocity at the second
     # rest is tested against the sensors' own errors, so a motion whose fills moved it off (1.5 m/s
     # after a 51 s drive at 13 % loss) stays "not followed" rather than followed more loosely.
     var_turn = (float(np.sum(big_g[-1, 2] ** 2)) * errors.gyro_bias_rad_s**2
-                + (qg + fill_noise_psd(t, w, real)) * tt + (errors.gyro_scale * turned) ** 2)
+                + qg * tt + fill_variance(t, w, real) + (errors.gyro_scale * turned) ** 2)
     cov_ne = 0.5 * (cov_p[:2, :2] + cov_p[:2, :2].T)
     return Motion(duration, p_cond[:2].copy(), cov_ne, turn, math.sqrt(var_turn), v_end.copy(), chi2)

@@ -176,8 +176,8 @@ class Batch:
         out_dtype = decoded_dtype(lay.name)
         if _K.on and _LITTLE_ENDIAN:
             out = np.empty(int(np.count_nonzero(self._tidx == k)), dtype=out_dtype)
-            _KERNEL.decode(self._buf, self._tidx, k, self._start, self._hlen, self._plen, self._stamp_len,
-                           self._arrival_usec, self._base, full, out)
+            _K.module.decode(self._buf, self._tidx, k, self._start, self._hlen, self._plen, self._stamp_len,
+                             self._arrival_usec, self._base, full, out)
             self._decoded[lay.name] = out
             return out
         sel = np.flatnonzero(self._tidx == k)
@@ -411,7 +411,7 @@ def _scan_kernel(
 ) -> _ScanResult:
     """_scan_numpy in C (companion/wire/_kernel.c): one pass over the bytes, the GIL released."""
     lo = max(start_min, min_start, 0)
-    st, ti, pl, hl, fl, sg, fs, fe, resume, fails = _KERNEL.scan(buf, n, lo, last_end, final, stamp)
+    st, ti, pl, hl, fl, sg, fs, fe, resume, fails = _K.module.scan(buf, n, lo, last_end, final, stamp)
     i64 = np.int64
     return _ScanResult(
         start=np.frombuffer(st, i64),
@@ -430,7 +430,6 @@ def _scan_kernel(
 _K = Kernel("companion.wire._kernel", ("configure", "scan", "decode"))
 if _K.module is not None:
     _K.module.configure(_INDEX16.tobytes(), _FULL_X.tobytes(), _BASE_X.tobytes(), _CRC_EXTRA_X.tobytes())
-_KERNEL = _K.module
 # The kernel's decode writes _pos and _log_usec ('<i8') in the host's byte order.
 _LITTLE_ENDIAN = sys.byteorder == "little"
 
