@@ -37,8 +37,8 @@ needs_kernel = pytest.mark.skipif(
 )
 
 
-@pytest.mark.skipif(shutil.which(sysconfig.get_config_var("CC").split()[0] if sysconfig.get_config_var("CC")
-                               else "cc") is None, reason="no C compiler here")
+@pytest.mark.skipif(shutil.which((sysconfig.get_config_var("CC") or "cc").split()[0]) is None,
+                    reason="no C compiler here")
 def test_the_kernels_are_built_where_a_compiler_is():
     """With a C compiler, pip install -e . builds both kernels (setup.py, optional=True). Without
     this, a build that failed quietly would only show as skipped kernel tests and a slow replay."""
