@@ -27,7 +27,7 @@ import numpy as np
 
 from companion.detect.stationarity import DetectorConfig, StationarityDetector, Transition, chi2_isf
 from companion.nav import Landmark
-from companion.nav.constants import EARTH_RATE_RAD_S
+from companion.nav.constants import EARTH_RATE_RAD_S, STANDARD_GRAVITY_M_S2
 from companion.nav.multiposition import MIN_TURN_RAD, MultiPosition, Position, solve_positions
 from companion.nav.strapdown import ImuErrors, Motion, RestAttitude, integrate_motion
 from companion.settings import PipelineSettings
@@ -38,11 +38,13 @@ from companion.solve.estimate import (
     estimate_fix,
     gyro_bias_rad_s,
     gyro_drift_rad_s,
+    noise_density,
     rest_long_enough,
     scale_error,
 )
 from companion.solve.fix import Fix
 from companion.solve.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
+from companion.stream.fills import FillLedger, FillMark, variance_between
 from companion.stream.gapfill import GapFiller
 from companion.stream.turn import GyroIntegrator
 
@@ -414,7 +416,8 @@ class _Segment:
         self.followed_in = False  # the motion from the previous rest was followed, within max_carry_m
         self.configured = False  # the configured landmarks are held as sighted here
         self.handover: Handover | None = None  # the boot before's, until this rest's first fix tests it
-        self.turn_ref: tuple[float, np.ndarray] | None = None  # integrated (s, attitude) at acquisition
+        # integrated (s, attitude) and the fills' ledger (companion.stream.fills) at acquisition
+        self.turn_ref: tuple[float, np.ndarray, FillMark] | None = None
 
 
 class _Position(NamedTuple):
@@ -422,7 +425,7 @@ class _Position(NamedTuple):
 
     summary: SegmentSummary
     cov_omega_rad2_s2: np.ndarray  # the data's (no bias floor)
-    turn_ref: tuple[float, np.ndarray]
+    turn_ref: tuple[float, np.ndarray, FillMark]
     onset_t_s: float  # the rest's first and last sample (IMU time)
     end_t_s: float
     followed_in: bool  # the motion from the rest before it was followed, within max_carry_m
@@ -515,6 +518,7 @@ class _Run:
         self.n = 0  # rows given to the detector
         self.recent = _Rows()
         self.turn = GyroIntegrator()  # every row the detector sees: the turns between rests
+        self.fills = FillLedger()  # and what the fills among those rows add to the turns
         self.positions: list[_Position] = []  # earlier rests of this run, for multi-position
         self.carry: _Carry | None = None  # since the last rest ended: the motion, for the next one
         self.seg: _Segment | None = None
@@ -712,6 +716,7 @@ class Pipeline:
         sd = None if real else run.filler.take_fill_sd(1)[0].tolist()
         tr = run.detector.step(w0, w1, w2, f0, f1, f2, sd)
         run.turn.push(ti, w0, w1, w2)
+        run.fills.push(w0, w1, w2, real)
         row = (ti, w0, w1, w2, f0, f1, f2, 1.0 if real else 0.0)
         seg = run.seg
         if tr is None:
@@ -780,6 +785,7 @@ class Pipeline:
             return False
         run.detector.resume()  # its low-pass must not join the two sides
         run.turn.resume()  # nothing is integrated across the gap: neither rotation nor time
+        run.fills.resume()
         if seg is None:  # a turn in it was not seen: the rests before cannot be joined to the next
             run.positions = []
             if run.carry is not None:
@@ -947,6 +953,7 @@ class Pipeline:
         for tr in transitions:
             k = p + (tr.index - base)
             run.turn.feed(t[turned:k + 1], w[turned:k + 1])
+            run.fills.feed(w[turned:k + 1], None if real is None else real[turned:k + 1])
             turned = k + 1
             if tr.kind == "motion":
                 if k > pos:
@@ -957,6 +964,7 @@ class Pipeline:
                              lambda q, k=k: q.push(t, w, f, k, k + 1, real), events, routed=True)
             pos = k + 1
         run.turn.feed(t[turned:j], w[turned:j])
+        run.fills.feed(w[turned:j], None if real is None else real[turned:j])
         if j > pos:
             if run.seg is not None:
                 self._rest_rows(run, t, w, f, pos, j, base + (pos - p), events, real, fill_sd)
@@ -997,7 +1005,7 @@ class Pipeline:
                                                     sample_period_s=run.period_s,
                                                     max_blocks=self.settings.estimate.batch_max_blocks))
         seg = _Segment(stats, tr.onset_index + run.trim, onset_t)
-        seg.turn_ref = run.turn.reference()
+        seg.turn_ref = (*run.turn.reference(), run.fills.mark())
         self._arrive(run, seg)
         run.seg = seg
         run.recent = _Rows()
@@ -1122,7 +1130,7 @@ class Pipeline:
         bias = gyro_bias_rad_s(self.settings)
         if not bias < EARTH_RATE_RAD_S:  # a gyro that sees no Earth rate through its bias: nothing to join
             return None
-        t_ref, c_ref = seg.turn_ref
+        t_ref, c_ref, _ = seg.turn_ref
         recent: list[_Position] = []  # the rests before this one, each reached from the one before
         followed = seg.followed_in  # by a motion followed, within max_carry_m (companion.solve.carry)
         for q in reversed(run.positions):
@@ -1140,12 +1148,19 @@ class Pipeline:
         positions = [Position(first.summary.omega_b_rad_s, first.summary.f_b_m_s2, first.cov_omega_rad2_s2)]
         for prev, cur in itertools.pairwise(rests):  # each with the rotation measured since the last
             rotation = prev.turn_ref[1].T @ cur.turn_ref[1]
+            dt = cur.turn_ref[0] - prev.turn_ref[0]
+            # the gyro's white noise over dt, and what the fills among the samples got wrong
+            noise = (max(noise_density(prev.summary), noise_density(cur.summary)) * dt
+                     + variance_between(prev.turn_ref[2], cur.turn_ref[2], run.period_s))
+            if not math.isfinite(noise):
+                return None
             positions.append(Position(cur.summary.omega_b_rad_s, cur.summary.f_b_m_s2, cur.cov_omega_rad2_s2,
-                                      rotation, cur.turn_ref[0] - prev.turn_ref[0]))
+                                      rotation, dt, noise))
         try:
             return solve_positions(positions, bias, lat_method=self.settings.estimate.lat_method,
                                    drift_sigma_rad_s=gyro_drift_rad_s(self.settings),
-                                   turn_scale_error=scale_error(self.settings.gyro_scale_ppm))
+                                   turn_scale_error=scale_error(self.settings.gyro_scale_ppm),
+                                   level_sigma_rad=accel_bias_m_s2(self.settings) / STANDARD_GRAVITY_M_S2)
         except (ValueError, np.linalg.LinAlgError):
             return None
 

@@ -20,10 +20,11 @@ from companion.solve.estimate import (
     gyro_bias_rad_s,
     gyro_drift_rad_s,
     measurement_covariances,
+    noise_density,
     sensor_verdict,
 )
 from companion.solve.fix import Fix
-from companion.solve.segment import SegmentStats, SegmentSummary
+from companion.solve.segment import SegmentStats, SegmentSummary, student_inflation
 from sitl_replay.grades import gm_sigma_from_bias_instability, grade
 from sitl_replay.imu import simulate
 from sitl_replay.scenario import Scenario
@@ -649,3 +650,23 @@ def test_no_north_from_exactly_a_tenth_of_the_earth_rate_on():
         fix = estimate_fix(closed_form(), cfg, HIGHRES)
         assert (fix.sensor_verdict == "cannot find north") is no_north
         assert ("this IMU cannot find north" in fix.reason) is no_north
+
+
+@pytest.mark.parametrize("rate_hz, seconds", [(100.0, 200.0), (50.0, 60.0)])
+def test_noise_density_is_the_white_noise_psd_the_rest_measured(rate_hz, seconds):
+    """White gyro noise of per-sample sigma s at rate r has the density q = s^2 / r (IEEE Std
+    952's angle random walk squared): what a rotation integrated over dt gains, q dt per axis. The
+    rest's tapered mean and batch-means covariance give it back, less the Student inflation the
+    covariance carries, within 3 of its sampling errors (a variance from K block means: a
+    relative sd of sqrt(2 / (K - 1)), averaged over three axes)."""
+    rng = np.random.default_rng(int(rate_hz))
+    n, s = int(rate_hz * seconds), 2e-5
+    t = np.arange(n) / rate_hz
+    w = rng.normal(0.0, s, (n, 3))
+    f = np.tile([0.0, 0.0, -9.81], (n, 1)) + rng.normal(0.0, 1e-3, (n, 3))
+    stats = SegmentStats(int(rate_hz), int(2 * rate_hz), sample_period_s=1 / rate_hz)
+    stats.add(t, w, f)
+    summary = stats.summary()
+    k = summary.blocks
+    assert noise_density(summary) / student_inflation(k - 1) == pytest.approx(
+        s**2 / rate_hz, rel=3.0 * math.sqrt(2.0 / (k - 1) / 3.0))

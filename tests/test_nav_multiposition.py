@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from companion.nav.alignment import gyrocompass
 from companion.nav.constants import DEG_PER_H_TO_RAD_S, EARTH_RATE_RAD_S, earth_rate_ned_rad_s
-from companion.nav.multiposition import Position, heading_difference, solve_positions
+from companion.nav.multiposition import TURN_SIGMA_FLOOR_RAD, Position, heading_difference, solve_positions
 from companion.nav.rotation import dcm_body_to_ned, rodrigues
 
 G = 9.81
@@ -160,13 +160,64 @@ def test_three_exact_rests_give_the_truth():
 
 
 def test_the_drift_between_rests_is_noise_added_to_each_rests_gyro_covariance():
-    """drift_sigma_rad_s d: each rest's gyro covariance C becomes C + d^2 I (module docstring)."""
+    """drift_sigma_rad_s d: each rest's gyro covariance C becomes C + d^2 I, and the turn measured
+    over dt gains (d dt)^2 per axis, as a rotation variance of its own would (module docstring)."""
     lat = math.radians(50.0)
     p1, p2 = two(lat, 1.0, 1.0 + math.pi, np.zeros(3), noise=3e-8, dt=300.0)
     d = 2e-8
     drifted = solve_positions([p1, p2], 0.02 * DEG_PER_H_TO_RAD_S, drift_sigma_rad_s=d)
     by_hand = solve_positions([p._replace(cov_omega_rad2_s2=p.cov_omega_rad2_s2 + d**2 * np.eye(3))
-                               for p in (p1, p2)], 0.02 * DEG_PER_H_TO_RAD_S)
+                               for p in (p1, p2._replace(rotation_var_rad2=(d * 300.0) ** 2))],
+                              0.02 * DEG_PER_H_TO_RAD_S)
     np.testing.assert_allclose(drifted.cov_lat_heading, by_hand.cov_lat_heading, rtol=1e-9)
     plain = solve_positions([p1, p2], 0.02 * DEG_PER_H_TO_RAD_S)
     assert drifted.cov_lat_heading[1, 1] > 1.2 * plain.cov_lat_heading[1, 1]  # the drift matters here
+
+
+def tilted_monte_carlo(level_sigma_rad, *, n, seed):
+    """RMS error / posterior sigma of (lat, heading) over n two-position alignments 90 deg apart
+    whose accelerometers carry a body-fixed bias of 1 mg per horizontal axis (each rest's level
+    tilted by the same 1 mrad in the body frame), the turn measured to 100 ppm."""
+    rng = np.random.default_rng(seed)
+    lat, h1, h2 = math.radians(50.0), 0.7, 0.7 + math.pi / 2
+    noise, sigma_b, dt = 3e-7, 0.3 * DEG_PER_H_TO_RAD_S, 150.0
+    errs, sig = [], None
+    for _ in range(n):
+        p1, p2 = two(lat, h1, h2, rng.normal(0, sigma_b, 3), (0.02, -0.01), (-0.01, 0.03), noise=noise, dt=dt)
+        b_f = np.append(rng.normal(0.0, 1e-3, 2), 0.0) * G  # body-fixed: the same in both rests
+        turn = p2.rotation_from_previous @ rodrigues(rng.normal(0, 1e-4 * math.pi / 2, 3)[None])[0]
+        p1 = p1._replace(omega_b_rad_s=p1.omega_b_rad_s + rng.normal(0, noise, 3), f_b_m_s2=p1.f_b_m_s2 + b_f)
+        p2 = p2._replace(omega_b_rad_s=p2.omega_b_rad_s + rng.normal(0, noise, 3), f_b_m_s2=p2.f_b_m_s2 + b_f,
+                         rotation_from_previous=turn)
+        s = solve_positions([p1, p2], sigma_b, turn_scale_error=1e-4, level_sigma_rad=level_sigma_rad)
+        errs.append((s.lat_rad - lat, (s.heading_rad - h2 + math.pi) % (2 * math.pi) - math.pi))
+        sig = np.sqrt(np.diag(s.cov_lat_heading))
+    return np.sqrt((np.array(errs) ** 2).mean(axis=0)) / sig
+
+
+def test_the_tilt_an_accelerometer_bias_gives_enters_the_turn():
+    """A body-fixed accelerometer bias tilts both rests' level frames by the same body vector e,
+    and the predicted turn errs by e - R^T e (module docstring). Counted (level_sigma_rad = 1 mg
+    / g), the posterior sigmas match the Monte Carlo; left out, the turn's horizontal residual
+    pulls the bias, and the latitude is several of its sigmas off (the heading 1.5)."""
+    honest = tilted_monte_carlo(1e-3, n=150, seed=11)
+    assert np.all((honest > 0.85) & (honest < 1.15)), honest
+    blind = tilted_monte_carlo(0.0, n=150, seed=11)
+    assert blind[0] > 3.0 and blind[1] > 1.3, blind
+
+
+@settings(max_examples=10, deadline=None)
+@given(var=st.floats(1e-9, 1e-6), turn_deg=st.floats(90, 270))
+def test_the_rotation_noise_adds_to_the_turns_variance_on_every_axis(var, turn_deg):
+    """Without tilt, the turn's variance is isotropic: a rotation variance v (the gyro's white noise
+    over dt) weighs the turn exactly as a scale error whose own variance were floor^2 + v would."""
+    p1, p2 = two(math.radians(45.0), 0.4, 0.4 + math.radians(turn_deg), np.array([1e-7, -2e-7, 0.0]),
+                 noise=3e-8, dt=200.0)
+    rot = p2.rotation_from_previous
+    yaw = abs(math.atan2(rot[1, 0], rot[0, 0]))
+    with_noise = solve_positions([p1, p2._replace(rotation_var_rad2=var)], 0.3 * DEG_PER_H_TO_RAD_S,
+                                 turn_scale_error=1e-6)
+    as_scale = solve_positions([p1, p2], 0.3 * DEG_PER_H_TO_RAD_S,
+                               turn_scale_error=math.sqrt(TURN_SIGMA_FLOOR_RAD**2 + var) / yaw)
+    np.testing.assert_allclose(with_noise.cov_lat_heading, as_scale.cov_lat_heading, rtol=1e-6)
+    np.testing.assert_allclose(with_noise.cov_bias, as_scale.cov_bias, rtol=1e-6)

@@ -33,8 +33,22 @@ body_(i-1)) is predicted as
 
 (Titterton & Weston sec. 3.6: C_b^i = C_n^i C_b^n; the vehicle's own displacement, the transport
 rate, is left out). The residual is the rotation vector between the measured and the predicted
-rotation, with a 1-sigma of TURN_SCALE_ERROR of the angle turned (the gyro's scale factor) and at
-least TURN_SIGMA_FLOOR_RAD per axis.
+rotation, in the level frame of the later rest, each axis whitened by the sum of the variances of
+what the measured and the predicted rotation get wrong, independent of one another:
+
+- the gyro's scale factor (and, taken as no larger, its axis misalignment): TURN_SCALE_ERROR of the
+  angle turned, on every axis, at least TURN_SIGMA_FLOOR_RAD;
+- the gyro's white noise integrated over dt: a random walk of variance q dt per axis, q the noise
+  density the rest measured (``Position.rotation_var_rad2``, IEEE Std 952's angle random walk);
+- the bias's in-run drift, which the common b leaves out: at most drift_sigma dt per axis;
+- the tilt of both rests, taken from their accelerometers: an accelerometer bias tilts the level
+  frame by e (body-fixed, 1-sigma ``level_sigma_rad`` = bias / g per horizontal axis), and the
+  predicted rotation errs by e - R^T e for a turn R about the vertical by theta: horizontally,
+  of variance 2 (1 - cos theta) level_sigma^2 per axis (nothing on the vertical, to first order).
+  For a tactical accelerometer (0.5 mg) after a 90 deg turn that is 0.7 mrad, more than the scale
+  factor's 0.5; left out, the turn's horizontal residual, which only the bias (b dt) can absorb,
+  pulled the horizontal bias and with it the heading: 1.2-1.4 times its sigma rms, in a Monte
+  Carlo of a tactical two-position rest (tests/test_nav_multiposition.py).
 
 What the turn removes: b's component along the horizontal, which flips sign in the navigation frame
 while b does not; the vertical component keeps the same sign in every rest, so it stays where its
@@ -71,13 +85,15 @@ class Position(NamedTuple):
     """One rest: its mean gyro and specific force (body frame) and the gyro mean's noise covariance
     (the data alone: no bias floor); for every rest but the first, the rotation the gyro measured
     from the previous rest's reference sample to this one's (body_now -> body_prev, raw: Earth
-    rate and bias included) and the seconds between them."""
+    rate and bias included), the seconds between them and the variance per axis its white noise
+    adds to that rotation (module docstring)."""
 
     omega_b_rad_s: np.ndarray
     f_b_m_s2: np.ndarray
     cov_omega_rad2_s2: np.ndarray
     rotation_from_previous: np.ndarray | None = None
     dt_from_previous_s: float = 0.0
+    rotation_var_rad2: float = 0.0  # per axis: the gyro's white noise integrated over dt (q dt)
 
 
 class MultiPosition(NamedTuple):
@@ -105,10 +121,13 @@ def _predicted(x: np.ndarray, levels: Sequence[tuple[float, float]]) -> np.ndarr
 
 def solve_positions(positions: Sequence[Position], bias_sigma_rad_s: float, *,
                     lat_method: str = "atan2", drift_sigma_rad_s: float = 0.0,
-                    turn_scale_error: float = TURN_SCALE_ERROR) -> MultiPosition:
+                    turn_scale_error: float = TURN_SCALE_ERROR,
+                    level_sigma_rad: float = 0.0) -> MultiPosition:
     """The joint solution of every position (the last one is where the vehicle stands now).
     ``drift_sigma_rad_s``: 1-sigma of the bias each rest has apart from the common one (module
-    docstring); ``turn_scale_error``: the measured turns' 1-sigma per radian turned."""
+    docstring); ``turn_scale_error``: the measured turns' 1-sigma per radian turned;
+    ``level_sigma_rad``: 1-sigma per horizontal axis of each rest's tilt as its accelerometers
+    give it (accelerometer bias / g)."""
     if len(positions) < 2:
         raise ValueError("a multi-position alignment needs at least two rests")
     if not (bias_sigma_rad_s > 0 and math.isfinite(bias_sigma_rad_s)):
@@ -119,7 +138,7 @@ def solve_positions(positions: Sequence[Position], bias_sigma_rad_s: float, *,
             for p in positions]
     levels = [level_attitude(f) for f in fs]
     n = len(positions)
-    turns = []  # (i, measured rotation, its yaw seen from the previous level frame, sigma, dt)
+    turns = []  # (i, measured rotation, its yaw seen from the previous level frame, whitening, dt)
     for i in range(1, n):
         rot = positions[i].rotation_from_previous
         if rot is None:
@@ -127,8 +146,13 @@ def solve_positions(positions: Sequence[Position], bias_sigma_rad_s: float, *,
         rot = np.asarray(rot, dtype=float)
         composed = dcm_body_to_ned(*levels[i - 1], 0.0) @ rot
         dpsi = math.atan2(composed[1, 0], composed[0, 0])
-        sigma = max(TURN_SIGMA_FLOOR_RAD, turn_scale_error * abs(dpsi))
-        turns.append((i, rot, dpsi, sigma, float(positions[i].dt_from_previous_s)))
+        dt = float(positions[i].dt_from_previous_s)
+        var = (max(TURN_SIGMA_FLOOR_RAD, turn_scale_error * abs(dpsi)) ** 2
+               + max(0.0, float(positions[i].rotation_var_rad2)) + (drift_sigma_rad_s * dt) ** 2)
+        tilt = 2.0 * (1.0 - math.cos(dpsi)) * level_sigma_rad**2  # e - R^T e, horizontal only
+        sigma = np.sqrt(np.array([var + tilt, var + tilt, var]))
+        # the residual is in the later rest's body frame: into its level frame, then per axis
+        turns.append((i, rot, dpsi, dcm_body_to_ned(*levels[i], 0.0) / sigma[:, None], dt))
     # whitening of the gyro observations: L_i with L_i^T L_i = C_i^-1 (Cholesky of the inverse)
     try:
         white = [np.linalg.cholesky(np.linalg.inv(c)).T for c in covs]
@@ -148,11 +172,11 @@ def solve_positions(positions: Sequence[Position], bias_sigma_rad_s: float, *,
         # the turns: nominal Earth rate (a scale error of the gyro is in the turn's own sigma)
         omega_n = earth_rate_ned_rad_s(float(xv[0]))
         t = []
-        for i, rot, _, sigma, dt in turns:
+        for i, rot, _, whiten, dt in turns:
             predicted = (dcm_body_to_ned(*levels[i - 1], float(xv[i])).T @ rodrigues((omega_n * dt)[None])[0]
                          @ dcm_body_to_ned(*levels[i], float(xv[i + 1])) @ rodrigues((xv[-3:] * dt)[None])[0])
             m = predicted.T @ rot  # identity when they agree: its small-angle rotation vector
-            t.append(np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) / (2.0 * sigma))
+            t.append(whiten @ np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) / 2.0)
         return np.concatenate([*r, *t, [xv[-4] / SCALE_PRIOR], xv[-3:] / bias_sigma_rad_s])
 
     iterations = 0

@@ -90,6 +90,18 @@ def gyro_drift_rad_s(settings: PipelineSettings) -> float:
     return GM_SIGMA_PER_BIAS_INSTABILITY * b * DEG_PER_H_TO_RAD_S
 
 
+def noise_density(summary: SegmentSummary) -> float:
+    """The gyro's white-noise density q (rad^2/s, per axis, the mean of the three) that the rest
+    measured: its mean's variance is q / T for a plain mean of T seconds, and sum(w^2) / sum(w)^2
+    of the per-sample variance for the tapered one (``variance_factor``), so
+    q = var(mean) / variance_factor * (T / samples). A rotation integrated over dt from that gyro
+    carries q dt of variance per axis (IEEE Std 952: angle random walk)."""
+    if summary.samples < 2 or not summary.variance_factor > 0:
+        return 0.0
+    per_sample = float(np.trace(summary.cov_omega_rad2_s2)) / 3.0 / summary.variance_factor
+    return per_sample * summary.duration_s / summary.samples
+
+
 def scale_error(ppm: float | None) -> float:
     """A configured 1-sigma scale-factor error as a fraction (unknown -> consumer MEMS)."""
     return (UNKNOWN_SCALE_PPM if ppm is None else ppm) * 1e-6
