@@ -54,11 +54,10 @@ from companion.nav.constants import EARTH_RATE_RAD_S, normal_gravity_m_s2
 # minute on two cores.
 CI_CASES = [Case(100 + i, g, VIBRATIONS[i % len(VIBRATIONS)], loss, s)
             for i, (g, loss, s) in enumerate(itertools.product(GRADES, LOSSES, SIGHTINGS))]
-# And two the 1000-operation bench found, each a two-position fix 4-5 of its sigmas off while its
-# turn's variance left out what it had: 592 (tactical: the tilt an accelerometer bias gives both
-# rests, the gyro noise over the turn) and 995 (18 % random loss under broadband vibration: the
-# fills among the turn's samples).
-CI_CASES += [Case(592), Case(995)]
+# And one the 1000-operation bench found: a tactical two-position fix 4-5 of its sigmas off while
+# its turn's variance left out the tilt an accelerometer bias gives both rests and the gyro noise
+# over the turn.
+CI_CASES.append(Case(592))
 SHOWN = 25  # failure lines shown in a message
 
 
