@@ -107,21 +107,24 @@ def test_lossless_braking_into_rest_starts_the_rest_at_the_stop():
 
 
 def test_a_gap_anywhere_in_the_braking_does_not_start_the_rest_early():
-    """0.36 s gaps (Gilbert-Elliott bursts of 36 frames), starting every 3 samples over the last
-    3 s of the braking: the rest in force at the end begins at the stop (within the trapezoid's
-    0.3 s and a block). The acquisition test could pass in the braking and hold to the end, the
-    braking in the rest's mean: on a block straddling the gap (its straight-line fit took the
-    change of y across the gap for noise; 2.9 s early) and on a settle ring across the gap
-    (blocks either side of the deceleration's peak agreeing; 2.5 s early)."""
+    """0.36 s and 0.6 s gaps (Gilbert-Elliott bursts of 36 and 60 frames), starting every 3
+    samples over the last 3 s of the braking: the rest in force at the end begins at the stop
+    (within the trapezoid's 0.3 s and a block). The acquisition test could pass in the braking
+    and hold to the end, the braking in the rest's mean: on a block straddling the gap (its
+    straight-line fit took the change of y across the gap for noise; 2.9 s early) and on a
+    settle ring across the gap (blocks either side of the deceleration's peak agreeing; 2.5 s
+    early; a join test of each block against the other side's mean alone let 0.6 s gaps
+    start it 3.0 s early: Acquisition._joins also tests each side for a trend)."""
     early = []
     for seed in (2, 3):
         t, omega, f, t_stop = drive_into_rest(seed)
         stop = round(t_stop * RATE_HZ)
-        for gap_at in range(stop - 300, stop - 30, 3):
-            onset = final_rest(rests_with_gap(t, omega, f, gap_at, 36))
-            if abs(onset - t_stop) > 0.5:
-                early.append((seed, gap_at - stop, round(t_stop - onset, 2)))
-    assert not early, f"rest began off the stop (seed, gap start - stop, seconds early): {early}"
+        for length in (36, 60):
+            for gap_at in range(stop - 300, stop - 30, 3):
+                onset = final_rest(rests_with_gap(t, omega, f, gap_at, length))
+                if abs(onset - t_stop) > 0.5:
+                    early.append((seed, length, gap_at - stop, round(t_stop - onset, 2)))
+    assert not early, f"rest began off the stop (seed, gap, gap start - stop, seconds early): {early}"
 
 
 def test_block_test_right_after_acquisition_counts_the_uncertainty_of_r():

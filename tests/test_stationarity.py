@@ -600,12 +600,12 @@ def test_acquisition_skip_many_only_skips_what_update_rejects(k, pre, moves, see
     forced = rng.random(pre + k) < 0.05
     scalar = Acquisition(cfg, noise)
     for j in range(pre):
-        scalar.update(*block_moments(y[:, j, :]), bool(forced[j]))
+        scalar.update(*block_moments(y[:, j, :]), bool(forced[j]), j * b)
     many = copy.deepcopy(scalar)
     mean, var, var_line = block_moments_many(y[:, pre:, :])
-    done = many.skip_many(y[:, pre:, :], mean, var, var_line, forced[pre:])
+    done = many.skip_many(y[:, pre:, :], mean, var, var_line, forced[pre:], pre * b)
     for j in range(pre, pre + done):
-        assert scalar.update(*block_moments(y[:, j, :]), bool(forced[j])) is None
+        assert scalar.update(*block_moments(y[:, j, :]), bool(forced[j]), j * b) is None
     assert many.snapshot() == scalar.snapshot()
 
 

@@ -17,6 +17,7 @@ plain values, and tests/test_stationarity.py checks that both paths leave the sa
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -37,6 +38,9 @@ from companion.detect.stats import (
 from companion.settings import DetectorSettings
 
 SETTLE_REJECT_PROBABILITY = 1e-3  # chance that a true rest fails one acquisition test (retried)
+# chance that a settle ring across a gap, at rest throughout, fails its join test (Acquisition.
+# _joins); the ring then slides on until its J blocks all follow the gap (the rest starts later)
+JOIN_REJECT_PROBABILITY = 1e-2
 MIN_REFERENCE_BLOCKS = 8  # rest blocks before r, s^2 come from the rest itself
 MIN_BLOCK_TEST_BLOCKS = 64  # rest blocks before the block-mean test runs (its variance from them)
 PRIOR_NOISE_RATIO = 2.0  # a previous rest's block scatter applies while the noise is within this
@@ -132,6 +136,15 @@ class NoiseModel:
         # kappa: Var(block mean of y) / Var(y) for white input (Bartlett: sum of the
         # autocorrelation of the taps over the block, e.g. Priestley, Spectral Analysis, 5.3)
         self.kappa, self.kappa_line = self._white_fractions(block_len)
+        self.block_len = block_len
+        self._run_kappa: dict[int, float] = {1: self.kappa}
+
+    def run_kappa(self, k: int) -> float:
+        """Var(mean of y over k adjacent blocks) / Var(y) for white input (the kappa of k B
+        samples; adjacent block means are correlated over the trapezoid's reach)."""
+        if k not in self._run_kappa:
+            self._run_kappa[k] = self._white_fractions(k * self.block_len)[0]
+        return self._run_kappa[k]
 
     def _white_fractions(self, b: int) -> tuple[float, float]:
         """For white input: Var(block mean of y) / Var(y), and the share of Var(y) a straight
@@ -200,9 +213,13 @@ class Acquisition:
         self.max_rate_jitter_rad_s = cfg.max_rate_jitter_rad_s
         self.max_accel_jitter_m_s2 = cfg.max_accel_jitter_m_s2
         self.q_settle = chi2_isf(SETTLE_REJECT_PROBABILITY, 6 * (cfg.settle_blocks - 1))
+        self.q_join = chi2_isf(JOIN_REJECT_PROBABILITY, 6)
         self.noise = noise
-        # per block: (mean, variance, variance about a line, forced), lists of 6
-        self.ring: deque[tuple[list[float], list[float], list[float], bool]] = deque(
+        self.delay = 2 * cfg.half_window - 2  # the trapezoid's reach before a block's first sample
+        self.trim_len = cfg.edge_trim_len
+        # per block: (mean, variance, variance about a line, forced), lists of 6, then its first
+        # sample's index and the index of the first sample after the newest gap before it
+        self.ring: deque[tuple[list[float], list[float], list[float], bool, int, int]] = deque(
             maxlen=cfg.settle_blocks)
 
     def snapshot(self) -> dict:
@@ -216,11 +233,19 @@ class Acquisition:
     def clear(self) -> None:
         self.ring.clear()
 
+    @property
+    def onset(self) -> int:
+        """Index of the first sample in the low-pass window of the ring's oldest block: where a
+        rest acquired on this ring began."""
+        return self.ring[0][4] - self.delay
+
     def update(self, mu: list[float], var: list[float], var_line: list[float],
-               forced: bool) -> RestStart | None:
+               forced: bool, start: int = 0, resumed: int = 0) -> RestStart | None:
         """One block's moments (block_moments) and forced flag; a RestStart if the last J blocks
-        are at rest (None also while fewer than J blocks were seen: see :attr:`ready`)."""
-        self.ring.append((mu, var, var_line, forced))
+        are at rest (None also while fewer than J blocks were seen: see :attr:`ready`). start:
+        the index of the block's first sample; resumed: the index of the first sample after the
+        newest gap of lost samples before it (0: none)."""
+        self.ring.append((mu, var, var_line, forced, start, resumed))
         if len(self.ring) < self.settle_blocks:
             return None
         return self._test()
@@ -252,6 +277,8 @@ class Acquisition:
         q = sum(d[c] / (noise.kappa * within[c]) for d in dev2 for c in range(6))
         if q > self.q_settle:
             return None
+        if not self._joins(blocks, within):
+            return None
         peak = [max(b[1][c] + d[c] for b, d in zip(blocks, dev2, strict=True)) for c in range(6)]
         s2 = [INITIAL_VARIANCE_INFLATION * max(peak[c], within[c]) for c in range(6)]
         # r is the mean of only J block means: its variance, the larger of what their scatter
@@ -262,8 +289,57 @@ class Acquisition:
         r_var = [max(scatter[c] * nb / (nb - 1), noise.kappa * within[c]) / nb for c in range(6)]
         return RestStart(r, s2, within, floors, r_var)
 
+    def _joins(self, blocks: list, within: list[float]) -> bool:
+        """Does a ring that spans gaps of lost samples hold one rest across each of them? True
+        for a ring without gaps. within: the ring's within-block noise of y (as in _test).
+
+        y changed unobserved in a gap, so blocks that agree with the ring's mean are not enough:
+        blocks each side of a braking's peak agree within the ride's shake (the V the blocks
+        lost in the gap would have shown). At each gap, with JOIN_REJECT_PROBABILITY per test
+        (chi-square, 6 dof), on the ring's noise: (1) neither side has a trend (the least-squares
+        slope of its block means over their times, of variance kappa within / S_xx); (2) every
+        block on one side agrees with the mean of the other side, the way BlockTest tests a
+        block against r: at rest the two are independent (the low-pass restarts after a gap),
+        of variances kappa within and kappa_k within for k adjacent blocks (NoiseModel.
+        run_kappa). And a rest acquired across a gap begins before it: the samples before the
+        newest gap must lie within the rest's edge trim (``trim_len`` samples from its onset),
+        so that the rest's statistics never join the two sides (companion.pipeline keeps the
+        trim out of them, and knows of no gap before the rest began)."""
+        cuts = [p for p in range(1, len(blocks)) if blocks[p][5] > blocks[p - 1][4]]
+        if not cuts:
+            return True
+        if blocks[cuts[-1]][5] - (blocks[0][4] - self.delay) > self.trim_len:
+            return False
+        noise = self.noise
+        for p in cuts:
+            sides = []
+            for side, edges in ((blocks[:p], [c for c in cuts if c < p]),
+                                (blocks[p:], [c - p for c in cuts if c > p])):
+                k = len(side)
+                if k >= 2:  # no trend
+                    x = [b[4] / noise.block_len for b in side]
+                    xm = sum(x) / k
+                    sxx = sum((v - xm) ** 2 for v in x)
+                    stat = sum(sum((v - xm) * b[0][c] for v, b in zip(x, side, strict=True)) ** 2
+                               / (sxx * noise.kappa * within[c]) for c in range(6))
+                    if stat > self.q_join:
+                        return False
+                bounds = [0, *edges, k]
+                # Var(side mean) / Var(y): independent pieces of adjacent blocks, weighted k_i / k
+                frac = sum(((hi - lo) / k) ** 2 * noise.run_kappa(hi - lo)
+                           for lo, hi in itertools.pairwise(bounds))
+                sides.append((side, frac, [sum(b[0][c] for b in side) / k for c in range(6)]))
+            (s0, f0, m0), (s1, f1, m1) = sides
+            for here, frac_other, mean_other in ((s1, f0, m0), (s0, f1, m1)):
+                for b in here:  # each block against the other side's mean
+                    stat = sum((b[0][c] - mean_other[c]) ** 2
+                               / ((noise.kappa + frac_other) * within[c]) for c in range(6))
+                    if stat > self.q_join:
+                        return False
+        return True
+
     def skip_many(self, y3: np.ndarray, mu: np.ndarray, var: np.ndarray, var_line: np.ndarray,
-                  forced: np.ndarray) -> int:
+                  forced: np.ndarray, start: int = 0, resumed: int = 0) -> int:
         """K blocks (6, K, B) with their (K, 6) moments (var_line approximate) and (K,) forced
         flags: how many leading blocks surely fail to acquire, with the ring updated past them.
 
@@ -291,8 +367,10 @@ class Acquisition:
                 done = first + int(np.argmax(maybe))
         # the settle ring after block done - 1, from exact moments
         entries = old[max(0, a0 + done - nj):]
+        b = y3.shape[2]
         for k in range(max(0, done - nj), done):
-            entries.append((*block_moments(y3[:, k, :]), bool(forced[a0 + k])))
+            entries.append((*block_moments(y3[:, k, :]), bool(forced[a0 + k]), start + k * b,
+                            resumed))
         self.ring = deque(entries[-nj:], maxlen=nj)
         return done
 
@@ -732,6 +810,7 @@ class DetectorConfig:
     max_accel_jitter_m_s2: float  # rms of the specific-force block means about their mean
     gyro_lsb_rad_s: float = 0.0
     accel_lsb_m_s2: float = 0.0
+    edge_trim_len: int = 0  # samples of a rest's edge trim (a settle ring may span a gap in it)
 
     @classmethod
     def for_rate(cls, rate_hz: float, d: DetectorSettings, *, gyro_lsb_rad_s: float = 0.0,
@@ -755,4 +834,5 @@ class DetectorConfig:
             max_accel_jitter_m_s2=d.max_jitter_m_s2,
             gyro_lsb_rad_s=gyro_lsb_rad_s,
             accel_lsb_m_s2=accel_lsb_m_s2,
+            edge_trim_len=max(0, round(d.edge_trim_s * rate_hz)),
         )

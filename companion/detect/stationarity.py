@@ -26,9 +26,11 @@ How it decides (all on the IMU's own sample clock; identical for any batch split
   (what the user still calls "at rest": a test that normalises itself would accept any steady
   motion under strong vibration). The within-block noise is the scatter about a straight line
   fitted per block, so a smooth motion (braking, a turn) does not pass for noise. That is the
-  hysteresis: leaving rest takes one sample, entering it takes J quiet blocks, in a row: a gap
-  of lost samples (:meth:`StationarityDetector.resume`) drops the block being filled and the
-  settle ring (y changed unobserved in it; a block or a ring across it passed in a braking).
+  hysteresis: leaving rest takes one sample, entering it takes J quiet blocks: a gap of lost
+  samples (:meth:`StationarityDetector.resume`) drops the block being filled (y changed
+  unobserved in it), and a ring across a gap must also pass a join test: no trend either side,
+  each block within the other side's mean (Acquisition._joins; a ring across a gap passed in a
+  braking).
 * r and s^2 are then refined from the blocks of this rest older than the edge trim (a sliding
   ``reference_s``), so slow drift is followed and the onset of motion never enters them.
 * A second, slower test runs at each block end at rest: the block mean of y against r, scaled by
@@ -224,6 +226,7 @@ class StationarityDetector:
         self.n = 0  # samples seen
         self.forced_count = 0  # samples forced to "motion" (saturated or beyond the clip limits)
         self._first_valid = self._delay  # first sample whose trapezoid window is full
+        self._resumed = 0  # index of the first sample after the newest gap (resume())
         # the block being filled: arrays from process(), rows from step(), in order
         self._blk_arrays: list[np.ndarray] = []
         self._blk_rows: list[tuple[int, ...]] = []
@@ -258,6 +261,7 @@ class StationarityDetector:
             block.append(np.asarray(self._blk_rows, dtype=np.int64).T)
         return {
             "state": self.state, "n": self.n, "first_valid": self._first_valid,
+            "resumed": self._resumed,
             "forced_count": self.forced_count,
             "block": {"y": np.concatenate(block, axis=1).tolist() if block else [],
                       "len": self._blk_len, "forced": self._blk_forced, "fill": list(self._blk_fill)},
@@ -379,12 +383,11 @@ class StationarityDetector:
             if weights is not None:
                 self.block_test.learn(weights)
             return None
-        rest = self.acquisition.update(mu, var, var_line, forced)
+        rest = self.acquisition.update(mu, var, var_line, forced, self.n - self.cfg.block_len,
+                                       self._resumed)
         if rest is not None:
             self._enter_rest(rest)
-            cfg = self.cfg
-            onset = self.n - cfg.settle_blocks * cfg.block_len - self._delay
-            return Transition("rest", self.n - 1, max(0, onset))
+            return Transition("rest", self.n - 1, max(0, self.acquisition.onset))
         if self.state == "waiting" and self.acquisition.ready:
             self.state = "moving"
             return Transition("moving", self.n - 1, self.n - 1)
@@ -415,22 +418,27 @@ class StationarityDetector:
         the braking in its mean (bursty loss, seed 2189 of tests/helpers_operation.py). Its
         samples did pass the per-sample test.
 
-        The settle ring is emptied too: rest is J quiet blocks in a row (settle_s of samples),
-        and a ring across a gap holds blocks from before and after an unobserved stretch in
-        which y kept changing. Two blocks at the bottom of a braking's deceleration and two
-        after a 0.36 s gap, on its way back up, agree within the ride's shake (a V that the
-        blocks missing in the gap would have shown); the rest began 2.5 s before the stop and
-        its first s^2 (2 x the ring's peak) held the last 0.65 m/s^2 of the braking inside the
-        per-sample bound (tests/test_braking_rest.py). At rest the ring is empty anyway; after
-        a gap while moving, rest takes J blocks from the gap's end on, its onset then at most
-        one settle_s plus the gap later than without it."""
+        The settle ring keeps its blocks, but a ring across a gap must pass a join test as well
+        (Acquisition._joins): rest is J quiet blocks, and a ring across a gap holds blocks from
+        before and after an unobserved stretch in which y may have kept changing. Two blocks at
+        the bottom of a braking's deceleration and two after a 0.36 s gap, on its way back up,
+        agree within the ride's shake (a V that the blocks missing in the gap would have shown);
+        the rest began 2.5 s before the stop and its first s^2 (2 x the ring's peak) held the last
+        0.65 m/s^2 of the braking inside the per-sample bound (tests/test_braking_rest.py). That
+        cure emptied the ring at every gap, so a rest waited for J blocks after the last gap: at
+        15-20 % bursty loss gaps come every second and rests began 3-6 s late (seeds 172, 370,
+        411 and 2221 of tests/helpers_operation.py). The join test asks of each side of a gap
+        that it has no trend and that each of its blocks agrees with the other side's mean
+        (tests/test_rest_after_gap.py, and the braking sweep of tests/test_braking_rest.py).
+        The samples before the newest gap must lie in the rest's edge trim, so a ring of single
+        blocks each cut off by the next gap still waits for the gaps to end."""
         self.lowpass.reset()
         self.fill_lowpass.reset()
         self._fill_left = 0
         self._first_valid = self.n + self._delay
         self._blk_arrays, self._blk_rows, self._blk_len, self._blk_forced = [], [], 0, False
         self._blk_fill = [0] * 6
-        self.acquisition.clear()
+        self._resumed = self.n
 
     def restart(self) -> None:
         """Forget the rest: acquire it afresh from the next blocks (the vehicle may have moved
@@ -553,7 +561,8 @@ class StationarityDetector:
             filled = None if has_fill is None else has_fill[i:i + k * b].reshape(k, b).any(axis=1)
             done = self._rest_fast(m, y3, f2, filled)
         else:
-            done = self.acquisition.skip_many(y3, m.mean, m.var, m.var_line, f2.any(axis=1))
+            done = self.acquisition.skip_many(y3, m.mean, m.var, m.var_line, f2.any(axis=1),
+                                              self.n, self._resumed)
         self.n += done * b
         return done
 
