@@ -38,8 +38,11 @@ from companion.detect.stats import (
 from companion.settings import DetectorSettings
 
 SETTLE_REJECT_PROBABILITY = 1e-3  # chance that a true rest fails one acquisition test (retried)
-# chance that a settle ring across a gap, at rest throughout, fails its join test (Acquisition.
-# _joins); the ring then slides on until its J blocks all follow the gap (the rest starts later)
+# per test of a settle ring across a gap (Acquisition._joins: each side's trend, each block against
+# the other side's mean; chi-square, 6 dof). A rejected ring slides on until its J blocks all
+# follow the gap: the rest starts later, never earlier. With the within-block noise estimated,
+# 15 % of true joins fail (white noise through the detector); 1e-3 fails 3 %, but let 3 more of
+# 2880 gaps swept across brakings start a rest in the braking, 2-3 s early.
 JOIN_REJECT_PROBABILITY = 1e-2
 MIN_REFERENCE_BLOCKS = 8  # rest blocks before r, s^2 come from the rest itself
 MIN_BLOCK_TEST_BLOCKS = 64  # rest blocks before the block-mean test runs (its variance from them)
