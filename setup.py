@@ -2,7 +2,9 @@
 
 companion/wire/_kernel.c: the tlog reader's frame scan and row decode (reference:
 companion/wire/reader.py); companion/detect/_kernel.c: the integer sums of the detector's block
-moments and its trapezoid low-pass (references: companion/detect/stats.py). optional=True:
+moments and its trapezoid low-pass (references: companion/detect/stats.py);
+companion/solve/_kernel.c: the per-hop sums of the segment statistics (reference:
+companion/solve/segment.py). optional=True:
 without a working C compiler the build warns and goes on, and the numpy references, which
 compute the same results, run instead.
 """
@@ -13,5 +15,6 @@ setup(
     ext_modules=[
         Extension("companion.wire._kernel", ["companion/wire/_kernel.c"], optional=True),
         Extension("companion.detect._kernel", ["companion/detect/_kernel.c"], optional=True),
+        Extension("companion.solve._kernel", ["companion/solve/_kernel.c"], optional=True),
     ]
 )

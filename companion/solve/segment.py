@@ -37,6 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion._kernels import Kernel
+
 
 def rising_taper(length: int) -> np.ndarray:
     """The cosine edge c(j) = (1 - cos(pi (j + 1/2) / L)) / 2, j = 0..L-1 (sums to L/2)."""
@@ -101,6 +103,34 @@ def _hops(x: np.ndarray, nb: int, b: int) -> np.ndarray:
 def _running(total: np.ndarray, rows: np.ndarray) -> np.ndarray:
     """total + rows[0] + rows[1] + ..., added left to right (np.cumsum), as a loop would."""
     return np.cumsum(np.concatenate([total[None], rows]), axis=0)[-1]
+
+
+def _hop_sums_numpy(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
+                    var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per hop of b = len(rise_w) rows of buf (rows, 6), the first ``hops`` of them: the sums of
+    x, rise_w x and fall_w x (hops, 6), and the per-sample variance of hops var_from on
+    (hops - var_from, 6); each hop reduced as alone (:func:`_hops`). The reference of the
+    compiled hop_sums (companion/solve/_kernel.c), tested equal to it bit for bit."""
+    xt = _hops(buf[:hops * rise_w.shape[0]], hops, rise_w.shape[0])
+    return (xt.sum(axis=0), (rise_w[:, None, None] * xt).sum(axis=0),
+            (fall_w[:, None, None] * xt).sum(axis=0), xt[:, var_from:].var(axis=0))
+
+
+def _hop_sums_kernel(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
+                     var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_hop_sums_numpy` in C: one pass over each hop, no transposed copy."""
+    out = np.frombuffer(KERNEL.module.hop_sums(buf, rise_w, fall_w, hops, var_from),
+                        np.float64).reshape(hops, 4, 6)
+    return out[:, 0], out[:, 1], out[:, 2], out[var_from:, 3]
+
+
+KERNEL = Kernel("companion.solve._kernel", ("hop_sums",))
+
+
+def hop_sums(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
+             var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_hop_sums_numpy`, by the compiled kernel when it is on (the same floats)."""
+    return (_hop_sums_kernel if KERNEL.on else _hop_sums_numpy)(buf, hops, rise_w, fall_w, var_from)
 
 
 class SegmentStats:
@@ -179,21 +209,25 @@ class SegmentStats:
         nb = self.n // b - self._done  # new hops for the batch means
         nf = min(self._done + nb, (self.n - self.taper_len) // b) - self._folded  # and the sum
         if nb > 0 or nf > 0:
-            # buf starts at hop _folded; one transposed copy serves both
-            xt = _hops(buf[:(self._done + nb - self._folded) * b], self._done + nb - self._folded,
-                       b)
+            # buf starts at hop _folded; one pass over its hops serves both
+            m, lo = self._done + nb - self._folded, self._done - self._folded
+            # the white-noise fallback of summary() reads the per-hop variance, and only while
+            # there are fewer than min_blocks block means (merging leaves max_blocks / 2 >=
+            # min_blocks: never again)
+            var_from = lo if nb > 0 and len(self._complete) < self.min_blocks else m
+            sums, rises, falls, var = hop_sums(buf, m, self._rise_w, self._fall_w, var_from)
             if nb > 0:
-                lo = self._done - self._folded
-                self._base_blocks(xt[:, lo:lo + nb])
+                self._base_blocks(rises[lo:], falls[lo:], var if var_from < m else None)
                 self._done += nb
             if nf > 0:
                 k = np.arange(self._folded * b, (self._folded + nf) * b)
                 wt = self._rise(k).reshape(nf, b)
                 # past the taper the weights are 1: 1.0 * x is x, and b ones sum to b exactly
                 nt = min(nf, max(0, -(-self.taper_len // b) - self._folded))
-                sums = xt[:, :nf].sum(axis=0)
+                sums = sums[:nf].copy()
                 if nt:
-                    sums[:nt] = (wt[:nt].T[:, :, None] * xt[:, :nt]).sum(axis=0)
+                    xt = _hops(buf[:nt * b], nt, b)
+                    sums[:nt] = (wt[:nt].T[:, :, None] * xt).sum(axis=0)
                 self._sum = _running(self._sum, sums)
                 self._w1 = float(_running(np.array(self._w1), wt.sum(axis=1)))
                 self._w2 = float(_running(np.array(self._w2), (wt * wt).sum(axis=1)))
@@ -208,15 +242,12 @@ class SegmentStats:
         w[early] = self._taper[k[early]]
         return w
 
-    def _base_blocks(self, xt: np.ndarray) -> None:
-        """Hops of H samples, (H, nb, 6) as :func:`_hops` lays them out: falling half of the
-        previous hump, rising half of the next. All hops at once, each exactly as alone."""
-        if len(self._complete) < self.min_blocks:
-            # only the white-noise fallback of summary() reads it, and only while there are fewer
-            # than min_blocks block means (merging leaves max_blocks / 2 >= min_blocks: never again)
-            self._raw_var_sum = _running(self._raw_var_sum, xt.var(axis=0))
-        rises = (self._rise_w[:, None, None] * xt).sum(axis=0)
-        falls = (self._fall_w[:, None, None] * xt).sum(axis=0)
+    def _base_blocks(self, rises: np.ndarray, falls: np.ndarray, var: np.ndarray | None) -> None:
+        """New hops of H samples, as their rising- and falling-half-weighted sums (nb, 6) (falling
+        half of the previous hump, rising half of the next) and, while summary()'s fallback may
+        need it, their per-sample variance."""
+        if var is not None:
+            self._raw_var_sum = _running(self._raw_var_sum, var)
         if self._rise_pending is not None:
             humps = np.concatenate([self._rise_pending[None], rises[:-1]]) + falls
         else:

@@ -1,0 +1,126 @@
+"""The compiled per-hop sums of the segment statistics (companion/solve/_kernel.c) against their
+references.
+
+Truth: segment._hop_sums_numpy (the kernel promises the same floats, bit for bit), a plain Python
+loop adding each hop's rows in order (the order both promise), and whole SegmentStats summaries
+with the kernel on and off for any split of the samples.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sysconfig
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from companion.solve import segment
+from companion.solve.segment import SegmentStats, hann
+
+needs_kernel = pytest.mark.skipif(
+    not segment.KERNEL.available, reason="the compiled kernel is not built (no C compiler at install)"
+)
+
+
+@pytest.fixture
+def kernel_choice():
+    prev = segment.KERNEL.on
+    yield segment.KERNEL
+    if segment.KERNEL.available:
+        segment.KERNEL.use(prev)
+
+
+@pytest.mark.skipif(shutil.which((sysconfig.get_config_var("CC") or "cc").split()[0]) is None,
+                    reason="no C compiler here")
+def test_the_kernel_is_built_where_a_compiler_is():
+    assert segment.KERNEL.available, ("companion/solve/_kernel.c did not build, or is stale: "
+                                      "python setup.py build_ext --inplace (or pip install -v -e .)")
+
+
+@needs_kernel
+def test_the_kernel_refuses_wrong_dtypes_and_shapes():
+    k = segment.KERNEL.module
+    buf, w = np.zeros((20, 6)), np.ones(4)
+    for args in [(buf.astype(np.float32), w, w, 2, 0), (buf[:, :5].copy(), w, w, 2, 0),
+                 (buf, w[:3], w, 2, 0), (buf, w, w, 6, 0), (buf, w, w, -1, 0),
+                 (buf, np.ones(0), np.ones(0), 0, 0), (buf.reshape(-1), w, w, 2, 0)]:
+        with pytest.raises(ValueError):
+            k.hop_sums(*args)
+    with pytest.raises((ValueError, BufferError)):  # numpy says ValueError: not contiguous
+        k.hop_sums(np.zeros((20, 12))[:, ::2], w, w, 2, 0)
+
+
+def _loop_sums(buf, b, hops, rise, fall):
+    """Each hop's rows added one by one, in order, from 0.0: plain Python floats."""
+    out = np.zeros((hops, 3, 6))
+    for j in range(hops):
+        rows = buf[j * b:(j + 1) * b].tolist()
+        for c in range(6):
+            s = r = f = 0.0
+            for i in range(b):
+                s += rows[i][c]
+                r += rise[i] * rows[i][c]
+                f += fall[i] * rows[i][c]
+            out[j, :, c] = s, r, f
+    return out
+
+
+@settings(max_examples=150, deadline=None)
+@given(b=st.integers(1, 40), hops=st.integers(0, 12), extra=st.integers(0, 39),
+       var_at=st.integers(0, 14), scale=st.integers(-12, 6), seed=st.integers(0, 2**32 - 1),
+       zeros=st.booleans())
+def test_hop_sums_equal_the_numpy_reference_and_add_in_row_order(b, hops, extra, var_at, scale, seed,
+                                                                  zeros):
+    rng = np.random.default_rng(seed)
+    buf = rng.normal(size=(hops * b + extra, 6)) * 10.0**scale + rng.normal(size=6)
+    if zeros:  # signed zeros: each sum starts from +0.0, as numpy's reduction does
+        buf[rng.random(buf.shape) < 0.5] = -0.0
+    rise, fall = hann(2 * b)[:b], hann(2 * b)[b:]
+    var_from = min(var_at, hops)
+    ref = segment._hop_sums_numpy(buf, hops, rise, fall, var_from)
+    loop = _loop_sums(buf, b, hops, rise.tolist(), fall.tolist())
+    for got, want in zip(ref[:3], loop.transpose(1, 0, 2), strict=True):
+        assert got.tobytes() == want.tobytes()
+    assert ref[3].shape == (hops - var_from, 6)
+    if segment.KERNEL.available:
+        kern = segment._hop_sums_kernel(buf, hops, rise, fall, var_from)
+        for got, want in zip(kern, ref, strict=True):
+            assert got.shape == want.shape
+            assert got.tobytes() == want.tobytes()  # bit for bit, signed zeros included
+
+
+def _summaries(taper, hop, max_blocks, t, x, cuts):
+    s = SegmentStats(taper, hop, sample_period_s=0.01, max_blocks=max_blocks)
+    out, a = [], 0
+    for c in [*cuts, len(t)]:
+        s.add(t[a:c], x[a:c, :3], x[a:c, 3:])
+        a = c
+        if s.n:
+            out.append(s.summary())
+    return out
+
+
+@needs_kernel
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(n=st.integers(1, 6000), hop=st.integers(2, 80), taper=st.integers(0, 400),
+       max_blocks=st.sampled_from([16, 32, 64]), cuts=st.lists(st.integers(0, 6000), max_size=6),
+       seed=st.integers(0, 2**32 - 1))
+def test_segment_summaries_are_the_same_with_the_kernel_and_without(n, hop, taper, max_blocks, cuts, seed,
+                                                                   kernel_choice):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    x = rng.normal(size=(n, 6)) * [1e-5, 1e-5, 1e-5, 1e-2, 1e-2, 1e-2] + [1e-5, 0, 7e-5, 0, 0, -9.8]
+    cuts = sorted(c for c in cuts if c < n)
+    kernel_choice.use(False)
+    want = _summaries(taper, hop, max_blocks, t, x, cuts)
+    kernel_choice.use(True)
+    got = _summaries(taper, hop, max_blocks, t, x, cuts)
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        for a, b in zip(g, w, strict=True):
+            if isinstance(a, np.ndarray):
+                assert a.tobytes() == b.tobytes()
+            else:
+                assert a == b or (a != a and b != b)
