@@ -124,3 +124,33 @@ def test_segment_summaries_are_the_same_with_the_kernel_and_without(n, hop, tape
                 assert a.tobytes() == b.tobytes()
             else:
                 assert a == b or (a != a and b != b)
+
+
+def test_side_by_side_sees_only_the_two_halves_of_one_array():
+    x = np.arange(60.0).reshape(10, 6)
+    v = segment.side_by_side(x[:, :3], x[:, 3:])
+    assert v is not None and np.array_equal(v, x) and not v.flags.writeable
+    assert np.array_equal(segment.side_by_side(x[2:7, :3], x[2:7, 3:]), x[2:7])
+    y = np.arange(60.0).reshape(10, 6)
+    for a, b in [(x[:, 3:], x[:, :3]), (x[:, :3], y[:, 3:]), (x[:, :3].copy(), x[:, 3:].copy()),
+                 (x[:, 1:4], x[:, 3:]), (x[::2, :3], x[::2, 3:]), (x[:5, :3], x[5:, 3:]),
+                 (x[:, :3].astype(np.float32), x[:, 3:].astype(np.float32))]:
+        assert segment.side_by_side(a, b) is None
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 3000), hop=st.integers(2, 60), taper=st.integers(0, 200),
+       cuts=st.lists(st.integers(0, 3000), max_size=5), seed=st.integers(0, 2**32 - 1))
+def test_views_of_one_array_give_the_summaries_of_separate_copies(n, hop, taper, cuts, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.01
+    x = rng.normal(size=(n, 6)) * [1e-5, 1e-5, 1e-5, 1e-2, 1e-2, 1e-2] + [1e-5, 0, 7e-5, 0, 0, -9.8]
+    cuts = sorted(c for c in cuts if c < n)
+    a, b = SegmentStats(taper, hop, sample_period_s=0.01), SegmentStats(taper, hop, sample_period_s=0.01)
+    lo = 0
+    for c in [*cuts, n]:
+        a.add(t[lo:c], x[lo:c, :3], x[lo:c, 3:])  # the pipeline's layout: halves of its rows
+        b.add(t[lo:c], x[lo:c, :3].copy(), x[lo:c, 3:].copy())
+        lo = c
+    for p, q in zip(a.summary(), b.summary(), strict=True):
+        assert p.tobytes() == q.tobytes() if isinstance(p, np.ndarray) else p == q or (p != p and q != q)

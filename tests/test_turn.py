@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.nav.rotation import dcm_body_to_ned, rodrigues
-from companion.stream.turn import GyroIntegrator, product
+from companion.stream.turn import BLOCK, GyroIntegrator, block_sums, product
 
 
 def test_a_turn_about_the_vertical_integrates_to_its_angle():
@@ -55,3 +55,17 @@ def test_feed_equals_push_for_any_split(cuts, seed):
     sb, cb = b.reference()
     assert math.isclose(sa, sb, rel_tol=1e-12)
     np.testing.assert_allclose(ca, cb, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 40), st.integers(-12, 4), st.booleans(), st.integers(0, 2**31))
+def test_block_sums_are_numpys_reduction_bit_for_bit(blocks, scale, zeros, seed):
+    rng = np.random.default_rng(seed)
+    theta = rng.normal(0, 10.0**scale, (blocks * BLOCK, 3))
+    if zeros:  # signed zeros: a sum of -0.0 starts from +0.0 in both
+        theta[rng.random(theta.shape) < 0.5] = -0.0
+    got = block_sums(theta)
+    assert got.tobytes() == theta.reshape(-1, BLOCK, 3).sum(axis=1).tobytes()
+    loop = [[0.0 + sum(theta[k * BLOCK:(k + 1) * BLOCK, c].tolist(), 0.0) for c in range(3)]
+            for k in range(blocks)]  # Python's sum: left to right
+    assert got.tobytes() == np.array(loop, dtype=np.float64).reshape(blocks, 3).tobytes()

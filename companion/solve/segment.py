@@ -105,6 +105,19 @@ def _running(total: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return np.cumsum(np.concatenate([total[None], rows]), axis=0)[-1]
 
 
+def side_by_side(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """The (n, 6) read-only view [a | b] of two (n, 3) float64 arrays when they are the two halves
+    of one array's rows (b's element [i, j] 24 bytes after a's, the same strides), else None.
+    Every element of the view is an element of a or of b."""
+    n = a.shape[0]
+    if (a.shape != (n, 3) or b.shape != (n, 3) or a.dtype != np.float64 or b.dtype != np.float64
+            or a.strides != b.strides or a.strides[1] != 8 or (n and a.strides[0] != 48)):
+        return None
+    if b.__array_interface__["data"][0] != a.__array_interface__["data"][0] + 24:
+        return None
+    return np.lib.stride_tricks.as_strided(a, shape=(n, 6), strides=(48, 8), writeable=False)
+
+
 def _hop_sums_numpy(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
                     var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per hop of b = len(rise_w) rows of buf (rows, 6), the first ``hops`` of them: the sums of
@@ -198,10 +211,13 @@ class SegmentStats:
         old = self._buf.shape[0]
         buf = np.empty((old + n_new, 6))
         buf[:old] = self._buf
-        new = buf[old:].reshape(n_new, 2, 3)  # x - ref, as (x - ref) on the (n, 6) rows
-        new[:, 0] = w
-        new[:, 1] = f
-        new -= self._ref.reshape(2, 3)
+        new = buf[old:]  # x - ref on the (n, 6) rows: one rounding each, however it is laid out
+        x = side_by_side(w, f)
+        if x is not None:  # one pass over 6 values a row: numpy's loops over 3 are 3-4x slower
+            np.subtract(x, self._ref, out=new)
+        else:
+            np.subtract(w, self._ref[:3], out=new[:, :3])
+            np.subtract(f, self._ref[3:], out=new[:, 3:])
         self._buf = buf
         self.n += n_new
         self.n_real += n_new if real is None else int(np.count_nonzero(real))

@@ -33,6 +33,17 @@ def product(mats: np.ndarray) -> np.ndarray:
     return mats[0]
 
 
+def block_sums(theta: np.ndarray) -> np.ndarray:
+    """(m BLOCK, 3) rows summed over each block of BLOCK, in row order from 0.0: what
+    ``theta.reshape(-1, BLOCK, 3).sum(axis=1)`` gives, bit for bit (tests/test_turn.py), in a third
+    of its time (numpy's reduction over the middle axis runs an inner loop of 3 values)."""
+    rows = theta.reshape(-1, BLOCK, 3)
+    acc = np.zeros((rows.shape[0], 3))
+    for i in range(BLOCK):
+        acc += rows[:, i]
+    return acc
+
+
 def _rodrigues_one(x: float, y: float, z: float) -> np.ndarray:
     """rodrigues() of one rotation vector in plain floats (the live path: a numpy call per block
     would cost more than the samples' own work)."""
@@ -107,7 +118,7 @@ class GyroIntegrator:
         full = rest.shape[0] // BLOCK * BLOCK
         if full:
             with np.errstate(all="ignore"):
-                blocks = rodrigues(rest[:full].reshape(-1, BLOCK, 3).sum(axis=1))
+                blocks = rodrigues(block_sums(rest[:full]))
                 self.rotation = self.rotation @ product(blocks)
         self._add(rest[full:])
 
