@@ -42,53 +42,69 @@ def test_the_kernel_is_built_where_a_compiler_is():
 @needs_kernel
 def test_the_kernel_refuses_wrong_dtypes_and_shapes():
     k = segment.KERNEL.module
-    buf, w = np.zeros((20, 6)), np.ones(4)
-    for args in [(buf.astype(np.float32), w, w, 2, 0), (buf[:, :5].copy(), w, w, 2, 0),
-                 (buf, w[:3], w, 2, 0), (buf, w, w, 6, 0), (buf, w, w, -1, 0),
-                 (buf, np.ones(0), np.ones(0), 0, 0), (buf.reshape(-1), w, w, 2, 0)]:
+    old, w, f, ref, r = np.zeros((8, 6)), np.zeros((12, 3)), np.zeros((12, 3)), np.zeros(6), np.ones(4)
+    for args in [(old.astype(np.float32), w, f, ref, r, r, 2, 0), (old[:, :5].copy(), w, f, ref, r, r, 2, 0),
+                 (old, w[:, :2], f, ref, r, r, 2, 0), (old, w, f[:11], ref, r, r, 2, 0),
+                 (old, w, f, ref[:5], r, r, 2, 0), (old, w, f, ref, r[:3], r, 2, 0),
+                 (old, w, f, ref, r, r, 6, 0), (old, w, f, ref, r, r, -1, 0),
+                 (old, w, f, ref, np.ones(0), np.ones(0), 0, 0), (old, w.reshape(-1), f, ref, r, r, 2, 0),
+                 (old, w.astype(np.float32), f, ref, r, r, 2, 0)]:
         with pytest.raises(ValueError):
             k.hop_sums(*args)
     with pytest.raises((ValueError, BufferError)):  # numpy says ValueError: not contiguous
-        k.hop_sums(np.zeros((20, 12))[:, ::2], w, w, 2, 0)
+        k.hop_sums(np.zeros((8, 12))[:, ::2], w, f, ref, r, r, 2, 0)
 
 
-def _loop_sums(buf, b, hops, rise, fall):
+def _loop_sums(rows, b, hops, rise, fall):
     """Each hop's rows added one by one, in order, from 0.0: plain Python floats."""
     out = np.zeros((hops, 3, 6))
     for j in range(hops):
-        rows = buf[j * b:(j + 1) * b].tolist()
+        hop = rows[j * b:(j + 1) * b]
         for c in range(6):
             s = r = f = 0.0
             for i in range(b):
-                s += rows[i][c]
-                r += rise[i] * rows[i][c]
-                f += fall[i] * rows[i][c]
+                s += hop[i][c]
+                r += rise[i] * hop[i][c]
+                f += fall[i] * hop[i][c]
             out[j, :, c] = s, r, f
     return out
 
 
 @settings(max_examples=150, deadline=None)
-@given(b=st.integers(1, 40), hops=st.integers(0, 12), extra=st.integers(0, 39),
-       var_at=st.integers(0, 14), scale=st.integers(-12, 6), seed=st.integers(0, 2**32 - 1),
+@given(b=st.integers(1, 40), hops=st.integers(0, 12), n_old=st.integers(0, 90), extra=st.integers(0, 39),
+       var_at=st.integers(0, 14), scale=st.integers(-12, 6),
+       layout=st.sampled_from(["halves", "apart", "strided"]), seed=st.integers(0, 2**32 - 1),
        zeros=st.booleans())
-def test_hop_sums_equal_the_numpy_reference_and_add_in_row_order(b, hops, extra, var_at, scale, seed,
-                                                                  zeros):
+def test_hop_sums_equal_the_numpy_reference_and_add_in_row_order(b, hops, n_old, extra, var_at, scale,
+                                                                  layout, seed, zeros):
     rng = np.random.default_rng(seed)
-    buf = rng.normal(size=(hops * b + extra, 6)) * 10.0**scale + rng.normal(size=6)
+    n_old = min(n_old, hops * b)
+    n = hops * b - n_old + extra
+    x = rng.normal(size=(n_old + n, 6)) * 10.0**scale + rng.normal(size=6)
     if zeros:  # signed zeros: each sum starts from +0.0, as numpy's reduction does
-        buf[rng.random(buf.shape) < 0.5] = -0.0
+        x[rng.random(x.shape) < 0.5] = -0.0
+    ref = x[0].copy() if x.shape[0] and rng.random() < 0.5 else np.zeros(6)
+    old, new = x[:n_old] - ref, x[n_old:]
+    if layout == "halves":  # the pipeline's rows: w and f the two halves of one array
+        w, f = new[:, :3], new[:, 3:]
+    elif layout == "apart":
+        w, f = new[:, :3].copy(), new[:, 3:].copy()
+    else:
+        w, f = np.repeat(new[:, :3], 2, axis=0)[::2], np.asfortranarray(new[:, 3:])
     rise, fall = hann(2 * b)[:b], hann(2 * b)[b:]
     var_from = min(var_at, hops)
-    ref = segment._hop_sums_numpy(buf, hops, rise, fall, var_from)
-    loop = _loop_sums(buf, b, hops, rise.tolist(), fall.tolist())
-    for got, want in zip(ref[:3], loop.transpose(1, 0, 2), strict=True):
-        assert got.tobytes() == want.tobytes()
-    assert ref[3].shape == (hops - var_from, 6)
+    rows = segment.rows_minus_ref(old, w, f, ref, 0, n_old + n)
+    assert rows.tobytes() == np.concatenate([old, new - ref]).tobytes()
+    want = segment._hop_sums_numpy(old, w, f, ref, hops, rise, fall, var_from)
+    loop = _loop_sums(rows.tolist(), b, hops, rise.tolist(), fall.tolist())
+    for got, truth in zip(want[:3], loop.transpose(1, 0, 2), strict=True):
+        assert got.tobytes() == truth.tobytes()
+    assert want[3].shape == (hops - var_from, 6)
     if segment.KERNEL.available:
-        kern = segment._hop_sums_kernel(buf, hops, rise, fall, var_from)
-        for got, want in zip(kern, ref, strict=True):
-            assert got.shape == want.shape
-            assert got.tobytes() == want.tobytes()  # bit for bit, signed zeros included
+        kern = segment._hop_sums_kernel(old, w, f, ref, hops, rise, fall, var_from)
+        for got, truth in zip(kern, want, strict=True):
+            assert got.shape == truth.shape
+            assert got.tobytes() == truth.tobytes()  # bit for bit, signed zeros included
 
 
 def _summaries(taper, hop, max_blocks, t, x, cuts):

@@ -118,21 +118,45 @@ def side_by_side(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
     return np.lib.stride_tricks.as_strided(a, shape=(n, 6), strides=(48, 8), writeable=False)
 
 
-def _hop_sums_numpy(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
+def rows_minus_ref(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, lo: int,
+                   hi: int) -> np.ndarray:
+    """Rows lo..hi-1 of [old; [w f] - ref] as a fresh (hi - lo, 6) array: old (k, 6) as it is,
+    then each new row minus ref (one rounding each, however w and f are laid out)."""
+    k = old.shape[0]
+    out = np.empty((hi - lo, 6))
+    head = max(0, min(k, hi) - lo)
+    out[:head] = old[lo:lo + head]
+    a, z = max(lo, k) - k, hi - k
+    if z > a:
+        x = side_by_side(w, f)
+        if x is not None:  # one pass over 6 values a row: numpy's loops over 3 are 3-4x slower
+            np.subtract(x[a:z], ref, out=out[head:])
+        else:
+            np.subtract(w[a:z], ref[:3], out=out[head:, :3])
+            np.subtract(f[a:z], ref[3:], out=out[head:, 3:])
+    return out
+
+
+def _hop_sums_numpy(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, hops: int,
+                    rise_w: np.ndarray, fall_w: np.ndarray,
                     var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per hop of b = len(rise_w) rows of buf (rows, 6), the first ``hops`` of them: the sums of
-    x, rise_w x and fall_w x (hops, 6), and the per-sample variance of hops var_from on
-    (hops - var_from, 6); each hop reduced as alone (:func:`_hops`). The reference of the
-    compiled hop_sums (companion/solve/_kernel.c), tested equal to it bit for bit."""
-    xt = _hops(buf[:hops * rise_w.shape[0]], hops, rise_w.shape[0])
+    """Per hop of b = len(rise_w) rows of [old; [w f] - ref] (:func:`rows_minus_ref`), the first
+    ``hops`` of them: the sums of x, rise_w x and fall_w x (hops, 6), and the per-sample variance
+    of hops var_from on (hops - var_from, 6); each hop reduced as alone (:func:`_hops`). The
+    reference of the compiled hop_sums (companion/solve/_kernel.c), tested equal to it bit for
+    bit."""
+    b = rise_w.shape[0]
+    xt = _hops(rows_minus_ref(old, w, f, ref, 0, hops * b), hops, b)
     return (xt.sum(axis=0), (rise_w[:, None, None] * xt).sum(axis=0),
             (fall_w[:, None, None] * xt).sum(axis=0), xt[:, var_from:].var(axis=0))
 
 
-def _hop_sums_kernel(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
+def _hop_sums_kernel(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, hops: int,
+                     rise_w: np.ndarray, fall_w: np.ndarray,
                      var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_hop_sums_numpy` in C: one pass over each hop, no transposed copy."""
-    out = np.frombuffer(KERNEL.module.hop_sums(buf, rise_w, fall_w, hops, var_from),
+    """:func:`_hop_sums_numpy` in C: one pass over each hop, reading old, w and f where they
+    are (no joined copy, no transposed one)."""
+    out = np.frombuffer(KERNEL.module.hop_sums(old, w, f, ref, rise_w, fall_w, hops, var_from),
                         np.float64).reshape(hops, 4, 6)
     return out[:, 0], out[:, 1], out[:, 2], out[var_from:, 3]
 
@@ -140,10 +164,12 @@ def _hop_sums_kernel(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.
 KERNEL = Kernel("companion.solve._kernel", ("hop_sums",))
 
 
-def hop_sums(buf: np.ndarray, hops: int, rise_w: np.ndarray, fall_w: np.ndarray,
+def hop_sums(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, hops: int,
+             rise_w: np.ndarray, fall_w: np.ndarray,
              var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_hop_sums_numpy`, by the compiled kernel when it is on (the same floats)."""
-    return (_hop_sums_kernel if KERNEL.on else _hop_sums_numpy)(buf, hops, rise_w, fall_w, var_from)
+    return (_hop_sums_kernel if KERNEL.on else _hop_sums_numpy)(old, w, f, ref, hops, rise_w,
+                                                                 fall_w, var_from)
 
 
 class SegmentStats:
@@ -208,49 +234,44 @@ class SegmentStats:
             self._ref = np.concatenate([w[0], f[0]])
             self.t_first_s = float(t[0])
         self.t_last_s = float(t[-1])
-        old = self._buf.shape[0]
-        buf = np.empty((old + n_new, 6))
-        buf[:old] = self._buf
-        new = buf[old:]  # x - ref on the (n, 6) rows: one rounding each, however it is laid out
-        x = side_by_side(w, f)
-        if x is not None:  # one pass over 6 values a row: numpy's loops over 3 are 3-4x slower
-            np.subtract(x, self._ref, out=new)
-        else:
-            np.subtract(w, self._ref[:3], out=new[:, :3])
-            np.subtract(f, self._ref[3:], out=new[:, 3:])
-        self._buf = buf
+        old = self._buf
         self.n += n_new
         self.n_real += n_new if real is None else int(np.count_nonzero(real))
         b = self.block_len
         nb = self.n // b - self._done  # new hops for the batch means
         nf = min(self._done + nb, (self.n - self.taper_len) // b) - self._folded  # and the sum
         if nb > 0 or nf > 0:
-            # buf starts at hop _folded; one pass over its hops serves both
+            # the rows from hop _folded on are old then x - ref; one pass over their hops serves both
             m, lo = self._done + nb - self._folded, self._done - self._folded
             # the white-noise fallback of summary() reads the per-hop variance, and only while
             # there are fewer than min_blocks block means (merging leaves max_blocks / 2 >=
             # min_blocks: never again)
             var_from = lo if nb > 0 and len(self._complete) < self.min_blocks else m
-            sums, rises, falls, var = hop_sums(buf, m, self._rise_w, self._fall_w, var_from)
+            sums, rises, falls, var = hop_sums(old, w, f, self._ref, m, self._rise_w, self._fall_w,
+                                               var_from)
             if nb > 0:
                 self._base_blocks(rises[lo:], falls[lo:], var if var_from < m else None)
                 self._done += nb
             if nf > 0:
-                k = np.arange(self._folded * b, (self._folded + nf) * b)
-                wt = self._rise(k).reshape(nf, b)
-                # past the taper the weights are 1: 1.0 * x is x, and b ones sum to b exactly
+                # past the taper the weights are 1: 1.0 * x is x, and b ones (or their squares)
+                # sum to b exactly, so only the hops in the taper are weighed
                 nt = min(nf, max(0, -(-self.taper_len // b) - self._folded))
+                w1 = np.full(nf, float(b))
+                w2 = w1.copy()
                 sums = sums[:nf].copy()
                 if nt:
-                    xt = _hops(buf[:nt * b], nt, b)
-                    sums[:nt] = (wt[:nt].T[:, :, None] * xt).sum(axis=0)
+                    wt = self._rise(np.arange(self._folded * b, (self._folded + nt) * b)).reshape(nt, b)
+                    xt = _hops(rows_minus_ref(old, w, f, self._ref, 0, nt * b), nt, b)
+                    sums[:nt] = (wt.T[:, :, None] * xt).sum(axis=0)
+                    w1[:nt] = wt.sum(axis=1)
+                    w2[:nt] = (wt * wt).sum(axis=1)
                 self._sum = _running(self._sum, sums)
-                self._w1 = float(_running(np.array(self._w1), wt.sum(axis=1)))
-                self._w2 = float(_running(np.array(self._w2), (wt * wt).sum(axis=1)))
+                self._w1 = float(_running(np.array(self._w1), w1))
+                self._w2 = float(_running(np.array(self._w2), w2))
                 self._folded += nf
-        cut = (self._folded * b) - (self.n - buf.shape[0])
-        if cut:
-            self._buf = buf[cut:].copy()
+        total = old.shape[0] + n_new
+        cut = (self._folded * b) - (self.n - total)  # rows before hop _folded: done with
+        self._buf = rows_minus_ref(old, w, f, self._ref, cut, total)
 
     def _rise(self, k: np.ndarray) -> np.ndarray:
         w = np.ones(k.shape[0])
