@@ -4,13 +4,21 @@ the vectorised feed() equals the one-sample push() for any batch split (the live
 from __future__ import annotations
 
 import math
+import shutil
+import sysconfig
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.nav.rotation import dcm_body_to_ned, rodrigues
+from companion.stream import turn
 from companion.stream.turn import BLOCK, GyroIntegrator, block_sums, product
+
+needs_kernel = pytest.mark.skipif(
+    not turn.KERNEL.available, reason="the compiled kernel is not built (no C compiler at install)"
+)
 
 
 def test_a_turn_about_the_vertical_integrates_to_its_angle():
@@ -69,3 +77,64 @@ def test_block_sums_are_numpys_reduction_bit_for_bit(blocks, scale, zeros, seed)
     loop = [[0.0 + sum(theta[k * BLOCK:(k + 1) * BLOCK, c].tolist(), 0.0) for c in range(3)]
             for k in range(blocks)]  # Python's sum: left to right
     assert got.tobytes() == np.array(loop, dtype=np.float64).reshape(blocks, 3).tobytes()
+
+
+@pytest.mark.skipif(shutil.which((sysconfig.get_config_var("CC") or "cc").split()[0]) is None,
+                    reason="no C compiler here")
+def test_the_kernel_is_built_where_a_compiler_is():
+    assert turn.KERNEL.available, ("companion/stream/_kernel.c did not build, or is stale: "
+                                   "python setup.py build_ext --inplace (or pip install -v -e .)")
+
+
+@needs_kernel
+def test_the_kernel_refuses_wrong_dtypes_and_shapes():
+    k = turn.KERNEL.module
+    w, dt = np.zeros((64, 3)), np.zeros(64)
+    for args in [(w.astype(np.float32), dt, 0, 2, BLOCK), (w[:, :2], dt, 0, 2, BLOCK),
+                 (w, dt[:63], 0, 1, BLOCK), (w, dt, 1, 2, BLOCK), (w, dt, -1, 1, BLOCK),
+                 (w, dt, 0, -1, BLOCK), (w, dt, 0, 1, 0), (w, dt.astype(np.float32), 0, 1, BLOCK),
+                 (w.reshape(-1), dt, 0, 1, BLOCK)]:
+        with pytest.raises(ValueError):
+            k.theta_blocks(*args)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 12), st.integers(0, 40), st.integers(-12, 2),
+       st.sampled_from(["contiguous", "half of rows", "fortran"]), st.booleans(), st.integers(0, 2**31))
+def test_theta_blocks_equal_the_numpy_reference_bit_for_bit(blocks, start, scale, layout, zeros, seed):
+    rng = np.random.default_rng(seed)
+    n = start + blocks * BLOCK + int(rng.integers(0, BLOCK))
+    x = rng.normal(0, 10.0**scale, (n, 6))
+    if zeros:
+        x[rng.random(x.shape) < 0.3] = -0.0
+    w = {"contiguous": x[:, :3].copy(), "half of rows": x[:, 3:],
+         "fortran": np.asfortranarray(x[:, :3])}[layout]
+    dt = rng.uniform(0.004, 0.006, n)
+    want = turn._theta_blocks_numpy(w, dt, start, blocks)
+    assert want.tobytes() == block_sums((w * dt[:, None])[start:start + blocks * BLOCK]).tobytes()
+    if turn.KERNEL.available:
+        assert turn._theta_blocks_kernel(w, dt, start, blocks).tobytes() == want.tobytes()
+
+
+@needs_kernel
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.integers(1, 300), min_size=1, max_size=8), st.integers(0, 2**31))
+def test_feed_is_the_same_with_the_kernel_and_without(cuts, seed):
+    rng = np.random.default_rng(seed)
+    n = sum(cuts)
+    t = np.cumsum(rng.uniform(0.004, 0.006, n))
+    x = rng.normal(0, 0.2, (n, 6))  # the pipeline's layout: omega the first half of each row
+    out = []
+    prev = turn.KERNEL.use(True)
+    try:
+        for on in (False, True):
+            turn.KERNEL.use(on)
+            g, i = GyroIntegrator(), 0
+            for c in cuts:
+                g.feed(t[i:i + c], x[i:i + c, :3])
+                i += c
+            out.append(g.reference())
+    finally:
+        turn.KERNEL.use(prev)
+    assert out[0][0] == out[1][0]
+    assert out[0][1].tobytes() == out[1][1].tobytes()

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from companion._kernels import Kernel
 from companion.nav.rotation import rodrigues
 
 # Samples summed into one rotation vector: 0.64 s at 50 Hz, 0.16 s at 200 Hz (a 180 deg turn in
@@ -42,6 +43,29 @@ def block_sums(theta: np.ndarray) -> np.ndarray:
     for i in range(BLOCK):
         acc += rows[:, i]
     return acc
+
+
+def _theta_blocks_numpy(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
+    """The rotation vectors of ``blocks`` blocks from row start: theta = omega dt (n, 3) summed
+    over each block (:func:`block_sums`). The reference of the compiled theta_blocks
+    (companion/stream/_kernel.c), tested equal to it bit for bit."""
+    end = start + blocks * BLOCK
+    with np.errstate(all="ignore"):
+        return block_sums(omega[start:end] * dt[start:end, None])
+
+
+def _theta_blocks_kernel(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
+    """:func:`_theta_blocks_numpy` in C: one pass, reading omega where it is (any strides)."""
+    return np.frombuffer(KERNEL.module.theta_blocks(omega, dt, start, blocks, BLOCK),
+                         np.float64).reshape(blocks, 3)
+
+
+KERNEL = Kernel("companion.stream._kernel", ("theta_blocks",))
+
+
+def theta_blocks(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
+    """:func:`_theta_blocks_numpy`, by the compiled kernel when it is on (the same floats)."""
+    return (_theta_blocks_kernel if KERNEL.on else _theta_blocks_numpy)(omega, dt, start, blocks)
 
 
 def _rodrigues_one(x: float, y: float, z: float) -> np.ndarray:
@@ -101,26 +125,26 @@ class GyroIntegrator:
         n = t_s.shape[0]
         if n == 0:
             return
+        omega_b_rad_s = np.asarray(omega_b_rad_s, dtype=np.float64)
         first = 0.0 if self._t_last is None else float(t_s[0]) - self._t_last
         dt = np.empty(n)
         dt[0] = first
         dt[1:] = np.diff(t_s)
         self._t_last = float(t_s[-1])
         self.seconds += float(dt.sum())
-        with np.errstate(all="ignore"):
-            theta = omega_b_rad_s * dt[:, None]
         head = min(n, BLOCK - self._count)  # what completes the open block
-        self._add(theta[:head])
+        with np.errstate(all="ignore"):
+            self._add(omega_b_rad_s[:head] * dt[:head, None])
         if self._count < BLOCK:
             return
         self._close_block()
-        rest = theta[head:]
-        full = rest.shape[0] // BLOCK * BLOCK
+        full = (n - head) // BLOCK
         if full:
             with np.errstate(all="ignore"):
-                blocks = rodrigues(block_sums(rest[:full]))
+                blocks = rodrigues(theta_blocks(omega_b_rad_s, dt, head, full))
                 self.rotation = self.rotation @ product(blocks)
-        self._add(rest[full:])
+        with np.errstate(all="ignore"):
+            self._add(omega_b_rad_s[head + full * BLOCK:] * dt[head + full * BLOCK:, None])
 
     def _add(self, theta: np.ndarray) -> None:
         """Rows of rotation vectors into the open block, in sample order, as push() adds them."""
