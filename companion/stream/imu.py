@@ -74,7 +74,7 @@ class _Stream:
         self.held_seq0 = 0
         self.counters = ClockCounters()
         self.samples = 0
-        self.held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.held: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (epoch, t_s, w, f) runs
         self.held_span_s = 0.0
         self.released = False
         self.cal_epoch = 0  # the clock epoch (boot) the calibration decision is for
@@ -196,9 +196,13 @@ class ImuIngest:
                     key = (message, int(sysid))
                     self.other_systems[key] = self.other_systems.get(key, 0) + int(count)
                 a = a[mine]
-            ids = a["id"] if "id" in a.dtype.names else np.zeros(a.shape[0], np.uint8)
-            group = a["_compid"].astype(np.int64) * 256 + ids  # one stream per component and IMU id
-            present = distinct_ints(group)
+            compid = a["_compid"]
+            ids = a["id"] if "id" in a.dtype.names else None
+            if (compid == compid[0]).all() and (ids is None or (ids == ids[0]).all()):
+                present = [int(compid[0]) * 256 + (0 if ids is None else int(ids[0]))]  # the usual case
+            else:  # one stream per component and IMU id
+                group = compid.astype(np.int64) * 256 + (0 if ids is None else ids)
+                present = distinct_ints(group)
             for g in present:
                 sel = a if len(present) == 1 else a[group == g]
                 key = self._key(message, self.system_id, g // 256, g % 256)
@@ -222,19 +226,15 @@ class ImuIngest:
 
     def _clock(self, stream: _Stream, raw: np.ndarray, cols: _Cols) -> list[tuple[int, _Cols, np.ndarray]]:
         """Put the samples in clock order (companion.stream.clock): (epoch, columns, t_s) runs, strictly
-        increasing in time. Samples the clock still holds (reorder window, candidates for a new
-        clock) are kept for the next chunk, as plain columns (a structured array's concatenation
-        costs ~50 us, too much for the live path's one-sample chunks)."""
+        increasing in time. cols: the rows the clock held from the chunk before (stream.held_cols)
+        then the new ones (:func:`_columns`). Samples the clock still holds (reorder window,
+        candidates for a new clock) are kept for the next chunk, as plain columns (a structured
+        array's concatenation costs ~50 us, too much for the live path's one-sample chunks)."""
         clock = stream.clock
         seq0 = stream.next_seq
         stream.next_seq += raw.shape[0]
         releases = clock.feed(raw, seq0)
-        held = stream.held_cols
-        if held is not None:
-            cols = _Cols(*(np.concatenate([h, c]) for h, c in zip(held, cols, strict=True)))
-            base = stream.held_seq0
-        else:
-            base = seq0
+        base = stream.held_seq0 if stream.held_cols is not None else seq0
         runs = []
         for epoch, seqs, u in releases:
             k = seqs - base
@@ -270,8 +270,7 @@ class ImuIngest:
         if stream.clock is None:
             stream.clock = StreamClock(scale_us=1000 if ms else 1, wraps=ms, counters=stream.counters)
         raw = (a["time_boot_ms"] if ms else a["time_usec"]).astype(np.int64)
-        cols = _Cols(_acc_gyro_columns(a), a["_log_usec"].astype(np.int64), a["_pos"].astype(np.int64))
-        return self._take_runs(stream, self._clock(stream, raw, cols))
+        return self._take_runs(stream, self._clock(stream, raw, _columns(a, stream.held_cols)))
 
     def _take_runs(self, stream: _Stream, runs) -> list[tuple[StreamKey, int, ImuBatch]]:
         out = []
@@ -289,7 +288,7 @@ class ImuIngest:
                 w *= 1e-3
                 f *= MILLI_G_M_S2
             self._note_log_time(stream.log_map.setdefault(epoch, []), t_s, cols.log_usec)
-            part = (np.full(t_s.shape[0], epoch), t_s, w, f)
+            part = (epoch, t_s, w, f)
             if stream.released:
                 out.extend(self._emit(stream, *part))
             else:
@@ -305,8 +304,7 @@ class ImuIngest:
             return  # still the second of the last mark (the live path's usual case)
         last = math.floor(log_map[-1][0]) if log_map else math.floor(t_s[0]) - 1
         # one pair a second of IMU time: enough to place a segment in the tlog's time
-        marks = np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
-        for i in marks.tolist():
+        for i in second_marks(t_s, last).tolist():
             log_map.append((float(t_s[i]), int(log_usec[i])))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
@@ -322,22 +320,18 @@ class ImuIngest:
             out.extend(self._emit(stream, *part))
         return out
 
-    def _emit(self, stream, epochs, t_s, w, f) -> list[tuple[StreamKey, int, ImuBatch]]:
+    def _emit(self, stream, epoch: int, t_s, w, f) -> list[tuple[StreamKey, int, ImuBatch]]:
+        """One run's samples (all of one clock epoch) as an ImuBatch."""
         if stream.offsets_rad_s is not None:
             w = w + stream.offsets_rad_s  # ArduPilot subtracted them: add back (docs/autopilots.md)
         stream.samples += t_s.shape[0]
         lsb_w, lsb_f = (0.0, 0.0) if stream.key.message == "HIGHRES_IMU" else (1e-3, MILLI_G_M_S2)
-        out = []
-        present = distinct_ints(epochs)
-        for epoch in present:
-            m = slice(None) if len(present) == 1 else epochs == epoch
-            out.append((stream.key, epoch, ImuBatch.adopt(  # w, f and t_s are ours alone
-                t_s=t_s[m], omega_b_rad_s=w[m], f_b_m_s2=f[m], message=stream.key.message,
-                gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
-                calibration_note=stream.note if stream.earth_rate_removed else "",
-                autopilot=self.autopilots.get(stream.key.sysid, autopilot.UNKNOWN),
-            )))
-        return out
+        return [(stream.key, epoch, ImuBatch.adopt(  # w, f and t_s are ours alone
+            t_s=t_s, omega_b_rad_s=w, f_b_m_s2=f, message=stream.key.message,
+            gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
+            calibration_note=stream.note if stream.earth_rate_removed else "",
+            autopilot=self.autopilots.get(stream.key.sysid, autopilot.UNKNOWN),
+        ))]
 
     def newest_time_s(self, key: StreamKey) -> float | None:
         """IMU time (s) of the newest sample of stream key taken in so far (held ones included)."""
@@ -376,11 +370,12 @@ class _Cols(NamedTuple):
     pos: np.ndarray
 
 
-def _acc_gyro_columns(rows: np.ndarray) -> np.ndarray:
-    """acc and gyro as one fresh (n, 6) float64 array.
+def _acc_gyro_columns(rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """acc and gyro as one (n, 6) float64 array: a fresh one, or written into out.
 
     Every IMU message has the six fields side by side with one type: read them as one strided
     (n, 6) view and convert in a single pass (field by field as a fallback)."""
+    x = np.empty((rows.shape[0], 6)) if out is None else out
     fields = [rows.dtype.fields[name] for name in _ACC_GYRO]
     kind, first = fields[0][0], fields[0][1]
     side_by_side = all(t == kind and off == first + j * kind.itemsize
@@ -388,12 +383,47 @@ def _acc_gyro_columns(rows: np.ndarray) -> np.ndarray:
     if side_by_side and rows.flags.c_contiguous and rows.shape[0]:
         raw = np.ndarray((rows.shape[0], 6), dtype=kind, buffer=rows, offset=first,
                          strides=(rows.dtype.itemsize, kind.itemsize))
-        x = raw.astype(np.float64)
+        np.copyto(x, raw)  # the exact conversion astype(np.float64) does
     else:
-        x = np.empty((rows.shape[0], 6))
         for j, name in enumerate(_ACC_GYRO):
             x[:, j] = rows[name]
     return x
+
+
+def _columns(rows: np.ndarray, held: _Cols | None) -> _Cols:
+    """The held rows (None: none) then the IMU rows' columns, each in one pass: acc and gyro
+    converted straight into place behind the held ones; the tlog time and byte position are
+    the rows' own int64 fields, read where they are when nothing is held (the runs use them
+    at once, and what stays held is copied)."""
+    log, pos = rows["_log_usec"], rows["_pos"]
+    if held is None:
+        return _Cols(_acc_gyro_columns(rows), np.asarray(log, dtype=np.int64),
+                     np.asarray(pos, dtype=np.int64))
+    k = held.x.shape[0]
+    x = np.empty((k + rows.shape[0], 6))
+    x[:k] = held.x
+    _acc_gyro_columns(rows, x[k:])
+    return _Cols(x, np.concatenate([held.log_usec, log.astype(np.int64, copy=False)]),
+                 np.concatenate([held.pos, pos.astype(np.int64, copy=False)]))
+
+
+def _second_marks_numpy(t_s: np.ndarray, last: int) -> np.ndarray:
+    """Where the whole second of t_s goes up (index 0: above ``last``): the reference."""
+    return np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
+
+
+def second_marks(t_s: np.ndarray, last: int) -> np.ndarray:
+    """:func:`_second_marks_numpy` of non-decreasing times (a clock run's are increasing): the
+    first sample at or after each whole second s, last < s <= t_s[-1], by binary search instead
+    of four passes over the samples (floor(t) >= s exactly when t >= s, for a whole s). Times
+    that start below ``last``, or that span many more seconds than they have samples, go to the
+    reference."""
+    n = t_s.shape[0]
+    if n < 2 or not math.floor(t_s[0]) >= last or not t_s[-1] - last <= 4 * n:
+        return _second_marks_numpy(t_s, last)
+    seconds = np.arange(last + 1, math.floor(t_s[-1]) + 1, dtype=np.float64)
+    idx = np.searchsorted(t_s, seconds, side="left")
+    return idx[np.diff(idx, prepend=-1) > 0]  # a gap of several seconds: one mark
 
 
 def distinct_ints(values: np.ndarray) -> list[int]:
