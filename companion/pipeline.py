@@ -42,7 +42,13 @@ from companion.solve.estimate import (
     scale_error,
 )
 from companion.solve.fix import Fix
-from companion.solve.segment import PiecewiseStats, SegmentStats, SegmentSummary, outage_statistic
+from companion.solve.segment import (
+    PiecewiseStats,
+    SegmentStats,
+    SegmentSummary,
+    outage_statistic,
+    side_by_side,
+)
 from companion.stream.gapfill import GapFiller
 from companion.stream.turn import GyroIntegrator
 
@@ -328,7 +334,12 @@ class _Rows:
             return np.empty(0), np.empty((0, 3)), np.empty((0, 3)), None
         if len(parts) == 1:
             return parts[0]
-        t, w, f = (np.concatenate([p[i] for p in parts]) for i in range(3))
+        xs = [side_by_side(p[1], p[2]) for p in parts]
+        if all(x is not None for x in xs):  # one pass over 6 values a row, not two over 3
+            t, x = np.concatenate([p[0] for p in parts]), np.concatenate(xs)
+            w, f = x[:, :3], x[:, 3:]
+        else:
+            t, w, f = (np.concatenate([p[i] for p in parts]) for i in range(3))
         if all(p[3] is None for p in parts):
             return t, w, f, None
         real = np.concatenate([np.ones(p[0].shape[0], bool) if p[3] is None else p[3] for p in parts])
@@ -661,9 +672,11 @@ class Pipeline:
             if run is None:
                 p = self._pre_push(t, w, f, p, n, events)
                 continue
-            x = np.empty((n - p, 6))
-            x[:, :3] = w[p:]
-            x[:, 3:] = f[p:]
+            x = side_by_side(w[p:], f[p:])  # the ingestion's rows as they are (read-only)
+            if x is None:
+                x = np.empty((n - p, 6))
+                x[:, :3] = w[p:]
+                x[:, 3:] = f[p:]
             tm, xm, real, taken, gap = run.filler.feed(t[p:], x)
             self._merged(run, tm, xm, real, events)
             p += taken

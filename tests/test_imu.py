@@ -8,11 +8,13 @@ from hypothesis import strategies as st
 from companion.stream.imu import (
     IMU_NAMES,
     ImuIngest,
-    _acc_gyro_columns,
+    _gyro_acc_columns,
+    _gyro_acc_columns_numpy,
     best_stream,
     distinct_ints,
     offset_param_names,
 )
+from companion.stream.kernel import KERNEL
 from companion.wire.reader import decoded_dtype
 
 
@@ -192,17 +194,44 @@ def test_a_reboot_inside_one_chunk_keeps_each_boots_offsets(old_boot_params):
 
 
 @pytest.mark.parametrize("message", sorted(IMU_NAMES))
-def test_acc_gyro_columns_equal_field_by_field(message):
+def test_gyro_acc_columns_equal_field_by_field_with_the_kernel_and_without(message):
     rng = np.random.default_rng(3)
     rows = np.zeros(7, dtype=decoded_dtype(message))
-    names = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")
+    names = ("xgyro", "ygyro", "zgyro", "xacc", "yacc", "zacc")
     for name in names:
         kind = rows.dtype.fields[name][0]
-        rows[name] = rng.normal(size=7) * 100 if kind.kind == "f" else rng.integers(-3000, 3000, 7)
+        rows[name] = rng.normal(size=7) * 100 if kind.kind == "f" else rng.integers(-32768, 32768, 7)
     for view in (rows, rows[::2], rows[:0]):  # contiguous (one strided pass), strided, empty
-        got = _acc_gyro_columns(view)
-        want = np.stack([view[n].astype(np.float64) for n in names], axis=1)
-        assert got.shape == (len(view), 6) and np.array_equal(got, want)
+        want = np.stack([view[n].astype(np.float64) for n in names], axis=1).reshape(-1, 6)
+        got = _gyro_acc_columns(view)
+        assert got.shape == (len(view), 6) and got.tobytes() == want.tobytes()
+        ref = np.full((len(view), 6), np.nan)
+        _gyro_acc_columns_numpy(view, ref)
+        assert ref.tobytes() == want.tobytes()
+        if KERNEL.available:
+            out = np.full((len(view) + 2, 6), np.nan)
+            prev = KERNEL.use(True)
+            try:
+                _gyro_acc_columns(view, out[2:])  # into place, behind held rows
+            finally:
+                KERNEL.use(prev)
+            assert out[2:].tobytes() == want.tobytes() and np.isnan(out[:2]).all()
+
+
+@pytest.mark.skipif(not KERNEL.available, reason="the compiled kernel is not built")
+def test_the_columns_kernel_refuses_what_it_cannot_read():
+    rows = np.zeros(4, dtype=decoded_dtype("HIGHRES_IMU"))
+    offs = tuple(rows.dtype.fields[n][1] for n in ("xgyro", "ygyro", "zgyro", "xacc", "yacc", "zacc"))
+    out = np.zeros((4, 6))
+    for args in [(rows, offs, "d", out), (rows, offs, "f", np.zeros((4, 5))),
+                 (rows, offs, "f", np.zeros((4, 6), np.float32)), (rows, (0, 0, 0, 0, 0, 10_000), "f", out),
+                 (rows, (-1, 0, 0, 0, 0, 0), "f", out), (rows[:3], offs, "f", out)]:
+        with pytest.raises(ValueError):
+            KERNEL.module.columns(*args)
+    with pytest.raises((ValueError, BufferError)):
+        KERNEL.module.columns(rows, offs, "f", np.zeros((6, 4)).T)  # not C-contiguous
+    with pytest.raises((ValueError, BufferError)):
+        KERNEL.module.columns(rows, offs, "f", np.frombuffer(bytes(192), np.float64).reshape(4, 6))
 
 
 def px4_int_param(name, value, sysid=1, pos=0):

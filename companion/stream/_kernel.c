@@ -1,16 +1,24 @@
-/* Optional compiled kernel of companion/stream/turn.py: the turn integrator's per-block rotation
- * vectors (its numpy reference, turn._theta_blocks_numpy, is beside it and tested equal bit for
- * bit in tests/test_turn.py).
+/* Optional compiled kernels of companion/stream: the turn integrator's per-block rotation vectors
+ * (its numpy reference, turn._theta_blocks_numpy, is beside it and tested equal bit for bit in
+ * tests/test_turn.py) and the ingestion's gyro and accel columns (reference:
+ * imu._gyro_acc_columns_numpy, tested equal in tests/test_imu.py).
  *
  * theta_blocks(omega, dt, start, blocks, block) for float64 omega (n, 3), any strides, and float64
  * dt (n,) C-contiguous: per block k < blocks (rows start + k block .. start + k block + block - 1)
  * and axis c, the sum of theta_i = omega_ic dt_i (each product rounded, then added: no fused
  * multiply-add, as numpy's separate multiply and add give it) in row order from 0.0, as the
  * in-order adds of turn.block_sums do. Returns a bytearray of (blocks, 3) float64.
+ *
+ * columns(rows, offsets, kind, out) for the bytes of n structured rows of itemsize bytes
+ * (n = len(out), itemsize = len(rows) / n), six byte offsets (gyro x y z, accel x y z, each inside
+ * a row) and kind "f" (little-endian float32) or "h" (little-endian int16): out[i][j] = the field
+ * at offsets[j] of row i as a float64 (exact: both convert without rounding). out: float64
+ * (n, 6) C-contiguous, written.
  * Plain C against the CPython C API (the buffer protocol, no numpy headers); the GIL is released.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <stdint.h>
 #include <string.h>
 
 #if defined(__clang__)
@@ -91,7 +99,76 @@ done:
     return ret;
 }
 
+static void columns_core(const unsigned char *rows, Py_ssize_t n, Py_ssize_t itemsize, const Py_ssize_t *off,
+                         int is_float, double *out) {
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const unsigned char *row = rows + i * itemsize;
+        double *o = out + 6 * i;
+        for (int j = 0; j < 6; j++) {
+            const unsigned char *p = row + off[j];
+            if (is_float) {
+                uint32_t u = (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+                float v;
+                memcpy(&v, &u, sizeof v);
+                o[j] = (double)v;
+            } else {
+                o[j] = (double)(int16_t)(uint16_t)((uint16_t)p[0] | (uint16_t)p[1] << 8);
+            }
+        }
+    }
+}
+
+static PyObject *columns(PyObject *self, PyObject *args) {
+    PyObject *ro, *oo;
+    Py_ssize_t off[6];
+    const char *kind;
+    if (!PyArg_ParseTuple(args, "O(nnnnnn)sO", &ro, &off[0], &off[1], &off[2], &off[3], &off[4], &off[5], &kind,
+                          &oo))
+        return NULL;
+    const int is_float = strcmp(kind, "f") == 0;
+    if (!is_float && strcmp(kind, "h") != 0) {
+        PyErr_SetString(PyExc_ValueError, "columns: kind must be \"f\" (float32) or \"h\" (int16)");
+        return NULL;
+    }
+    Py_buffer r, out;
+    int got = 0; /* buffers held: r, out in that order */
+    PyObject *ret = NULL;
+    if (PyObject_GetBuffer(ro, &r, PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    got = 1;
+    if (PyObject_GetBuffer(oo, &out, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
+        goto done;
+    got = 2;
+    if (need_f64(&out, 2, "out") < 0)
+        goto done;
+    const Py_ssize_t n = out.shape[0], width = is_float ? 4 : 2;
+    const Py_ssize_t itemsize = n ? r.len / n : 0;
+    int ok = out.shape[1] == 6 && (n == 0 || (r.len % n == 0 && itemsize > 0));
+    for (int j = 0; ok && j < 6; j++)
+        ok = off[j] >= 0 && off[j] + width <= itemsize;
+    if (!ok && n > 0) {
+        PyErr_SetString(PyExc_ValueError, "columns: need out (n, 6), rows of n whole records and every "
+                                          "field inside a record");
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    if (n > 0)
+        columns_core((const unsigned char *)r.buf, n, itemsize, off, is_float, (double *)out.buf);
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    if (got >= 2)
+        PyBuffer_Release(&out);
+    if (got >= 1)
+        PyBuffer_Release(&r);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
+    {"columns", columns, METH_VARARGS,
+     "columns(rows, offsets, kind, out) -> None: out (n, 6) float64 gets the six fields at the byte "
+     "offsets of each of the n records in rows (kind \"f\" float32 or \"h\" int16, little-endian)."},
     {"theta_blocks", theta_blocks, METH_VARARGS,
      "theta_blocks(omega, dt, start, blocks, block) -> bytearray of (blocks, 3) float64: per block of "
      "`block` rows from row start, the in-order sums from 0.0 of omega * dt (omega (n, 3) float64, any "
@@ -100,6 +177,6 @@ static PyMethodDef methods[] = {
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_kernel",
-                                    "Compiled per-block sums of the turn integrator.", -1, methods};
+                                    "Compiled passes of the IMU ingestion and the turn integrator.", -1, methods};
 
 PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&module); }

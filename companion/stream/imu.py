@@ -21,6 +21,7 @@ from companion.autopilot import offset_param_names
 from companion.nav.constants import STANDARD_GRAVITY_M_S2
 from companion.pipeline import ImuBatch
 from companion.stream.clock import ClockCounters, StreamClock
+from companion.stream.kernel import KERNEL
 from companion.wire.heartbeat import is_autopilot
 
 # Best first: float before int16 (1 mrad/s is 14x the Earth rate), then ArduPilot's IMU0 streams.
@@ -283,10 +284,10 @@ class ImuIngest:
                 stream.cal_epoch, stream.cal_since_pos, stream.cal_until_pos = epoch, boot_pos, None
                 stream.released = False
                 stream.offsets_rad_s = None
-            f, w = cols.x[:, :3], cols.x[:, 3:]
+            x = cols.x
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
-                w *= 1e-3
-                f *= MILLI_G_M_S2
+                x *= _INT16_SCALE
+            w, f = x[:, :3], x[:, 3:]  # the two halves of one array, as the pipeline's rows
             self._note_log_time(stream.log_map.setdefault(epoch, []), t_s, cols.log_usec)
             part = (epoch, t_s, w, f)
             if stream.released:
@@ -358,11 +359,12 @@ class ImuIngest:
         return int(marks[i][1] + (t_s - marks[i][0]) * 1e6)
 
 
-_ACC_GYRO = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")
+_GYRO_ACC = ("xgyro", "ygyro", "zgyro", "xacc", "yacc", "zacc")
+_INT16_SCALE = np.array([1e-3] * 3 + [MILLI_G_M_S2] * 3)  # mrad/s -> rad/s, mG -> m/s^2
 
 
 class _Cols(NamedTuple):
-    """What the ingestion keeps of IMU rows: (n, 6) float64 acc then gyro (the message's units),
+    """What the ingestion keeps of IMU rows: (n, 6) float64 gyro then acc (the message's units),
     tlog time (us) and byte position."""
 
     x: np.ndarray
@@ -370,39 +372,52 @@ class _Cols(NamedTuple):
     pos: np.ndarray
 
 
-def _acc_gyro_columns(rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """acc and gyro as one (n, 6) float64 array: a fresh one, or written into out.
-
-    Every IMU message has the six fields side by side with one type: read them as one strided
-    (n, 6) view and convert in a single pass (field by field as a fallback)."""
-    x = np.empty((rows.shape[0], 6)) if out is None else out
-    fields = [rows.dtype.fields[name] for name in _ACC_GYRO]
-    kind, first = fields[0][0], fields[0][1]
-    side_by_side = all(t == kind and off == first + j * kind.itemsize
+def _gyro_acc_columns_numpy(rows: np.ndarray, x: np.ndarray) -> None:
+    """gyro then acc of structured IMU rows into x (n, 6) float64: the reference. Every IMU
+    message has the six fields side by side with one type, acc first: two strided (n, 3) views
+    converted into place (field by field as a fallback)."""
+    fields = [rows.dtype.fields[name] for name in _GYRO_ACC]
+    kind, first = fields[3][0], fields[3][1]  # xacc
+    side_by_side = all(t == kind and off == first + ((j + 3) % 6) * kind.itemsize
                        for j, (t, off) in enumerate(fields))
     if side_by_side and rows.flags.c_contiguous and rows.shape[0]:
         raw = np.ndarray((rows.shape[0], 6), dtype=kind, buffer=rows, offset=first,
                          strides=(rows.dtype.itemsize, kind.itemsize))
-        np.copyto(x, raw)  # the exact conversion astype(np.float64) does
+        np.copyto(x[:, :3], raw[:, 3:])  # the exact conversions astype(np.float64) does
+        np.copyto(x[:, 3:], raw[:, :3])
     else:
-        for j, name in enumerate(_ACC_GYRO):
+        for j, name in enumerate(_GYRO_ACC):
             x[:, j] = rows[name]
+
+
+def _gyro_acc_columns(rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """gyro and acc as one (n, 6) float64 array: a fresh one, or written into out (n, 6)
+    C-contiguous. The compiled kernel when it is on and the rows are contiguous little-endian
+    float32 or int16 fields (every IMU message), in one pass over the rows; else
+    :func:`_gyro_acc_columns_numpy`. The same floats either way (tests/test_imu.py)."""
+    x = np.empty((rows.shape[0], 6)) if out is None else out
+    kinds = {rows.dtype.fields[name][0].str for name in _GYRO_ACC}
+    if KERNEL.on and rows.flags.c_contiguous and len(kinds) == 1 and kinds <= {"<f4", "<i2"}:
+        offsets = tuple(rows.dtype.fields[name][1] for name in _GYRO_ACC)
+        KERNEL.module.columns(rows, offsets, "f" if kinds == {"<f4"} else "h", x)
+    else:
+        _gyro_acc_columns_numpy(rows, x)
     return x
 
 
 def _columns(rows: np.ndarray, held: _Cols | None) -> _Cols:
-    """The held rows (None: none) then the IMU rows' columns, each in one pass: acc and gyro
+    """The held rows (None: none) then the IMU rows' columns, each in one pass: gyro and acc
     converted straight into place behind the held ones; the tlog time and byte position are
     the rows' own int64 fields, read where they are when nothing is held (the runs use them
     at once, and what stays held is copied)."""
     log, pos = rows["_log_usec"], rows["_pos"]
     if held is None:
-        return _Cols(_acc_gyro_columns(rows), np.asarray(log, dtype=np.int64),
+        return _Cols(_gyro_acc_columns(rows), np.asarray(log, dtype=np.int64),
                      np.asarray(pos, dtype=np.int64))
     k = held.x.shape[0]
     x = np.empty((k + rows.shape[0], 6))
     x[:k] = held.x
-    _acc_gyro_columns(rows, x[k:])
+    _gyro_acc_columns(rows, x[k:])
     return _Cols(x, np.concatenate([held.log_usec, log.astype(np.int64, copy=False)]),
                  np.concatenate([held.pos, pos.astype(np.int64, copy=False)]))
 

@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from companion._kernels import Kernel
 from companion.nav.rotation import rodrigues
+from companion.stream.kernel import KERNEL
 
 # Samples summed into one rotation vector: 0.64 s at 50 Hz, 0.16 s at 200 Hz (a 180 deg turn in
 # 10 s is 12 deg a block at 50 Hz: about one axis, exact; the live path pays one exponential per
@@ -58,9 +58,6 @@ def _theta_blocks_kernel(omega: np.ndarray, dt: np.ndarray, start: int, blocks: 
     """:func:`_theta_blocks_numpy` in C: one pass, reading omega where it is (any strides)."""
     return np.frombuffer(KERNEL.module.theta_blocks(omega, dt, start, blocks, BLOCK),
                          np.float64).reshape(blocks, 3)
-
-
-KERNEL = Kernel("companion.stream._kernel", ("theta_blocks",))
 
 
 def theta_blocks(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
