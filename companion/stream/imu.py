@@ -305,8 +305,8 @@ class ImuIngest:
             return  # still the second of the last mark (the live path's usual case)
         last = math.floor(log_map[-1][0]) if log_map else math.floor(t_s[0]) - 1
         # one pair a second of IMU time: enough to place a segment in the tlog's time
-        for i in second_marks(t_s, last).tolist():
-            log_map.append((float(t_s[i]), int(log_usec[i])))
+        marks = second_marks(t_s, last)
+        log_map.extend(zip(t_s[marks].tolist(), log_usec[marks].tolist(), strict=True))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
         """Go on with what the parameters say by now (all of them, or PARAM_WAIT_S of waiting)."""
