@@ -4,18 +4,21 @@ Targets (issue 22, against pymavlink with fastcrc as pip installs it: 2.4.50 par
 here): >= 20x on a 200,000-message HIGHRES_IMU log (wall time of the whole process, Python start-up
 included) and >= 50x in messages per second on a log of 3 million messages; peak memory of the
 replay process must not grow with the log. Medians of --repeats runs.
-With --baseline REV the big log is also replayed by that git revision (a temporary worktree),
-its runs interleaved with this tree's: the lossy-link work must keep the messages/s it found.
-The replays and the reader run with the compiled kernels (companion/wire/_kernel.c and
-companion/detect/_kernel.c, when built) and with their numpy references (COMPANION_KERNEL=numpy),
-interleaved, so the kernels' share shows.
+With --baseline REV the big log is also replayed by that git revision (a temporary worktree,
+whose kernels this script builds there first), or with --baseline-tree DIR by a checkout already
+built (e.g. `git archive REV | tar -x -C DIR`, then `python setup.py build_ext --inplace` in DIR),
+its runs interleaved with this tree's, both logs: a before/after in one run.
+The replays and the reader run with the compiled kernels (companion/wire/_kernel.c,
+companion/detect/_kernel.c, companion/solve/_kernel.c and companion/stream/_kernel.c, when
+built) and with their numpy references (COMPANION_KERNEL=numpy), interleaved, so the kernels'
+share shows.
 fasttlogparser (the C++/pybind11 tlog parser on PyPI) parsing the big log in-process is measured
 too when it is importable here, or in the interpreter --fasttlogparser-python names; it compiles
 from source: `pip install scikit-build-core pybind11 numpy`, then
 `pip install --no-build-isolation fasttlogparser` (about 1.5 minutes on this machine).
 
-    .venv/bin/python bench/bench_replay.py [--big-samples 3000000] [--repeats 3] [--baseline REV]
-        [--fasttlogparser-python /path/to/venv/bin/python]
+    .venv/bin/python bench/bench_replay.py [--big-samples 3000000] [--repeats 3]
+        [--baseline REV | --baseline-tree DIR] [--fasttlogparser-python /path/to/venv/bin/python]
 """
 
 from __future__ import annotations
@@ -135,6 +138,17 @@ def kernel_built() -> bool:
     return kernel_available()
 
 
+def kernels_built() -> str:
+    """Which of the four optional kernels this tree has built, for the report."""
+    from companion.detect.stats import KERNEL as detect
+    from companion.solve.segment import KERNEL as solve
+    from companion.stream.kernel import KERNEL as stream
+
+    built = {"wire": kernel_built(), "detect": detect.available, "solve": solve.available,
+             "stream": stream.available}
+    return ", ".join(f"{name} {'built' if ok else 'NOT built'}" for name, ok in built.items())
+
+
 _FTP = """import sys, time
 import fasttlogparser
 t0 = time.perf_counter()
@@ -157,7 +171,10 @@ def main() -> int:
     ap.add_argument("--small-samples", type=int, default=200_000)
     ap.add_argument("--big-samples", type=int, default=3_000_000)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--baseline", metavar="REV", help="also replay the big log with this git revision")
+    base_args = ap.add_mutually_exclusive_group()
+    base_args.add_argument("--baseline", metavar="REV", help="also replay both logs with this git revision")
+    base_args.add_argument("--baseline-tree", metavar="DIR", type=Path,
+                           help="also replay both logs with the checkout in DIR (kernels built there)")
     ap.add_argument("--fasttlogparser-python", default=sys.executable, metavar="PYTHON",
                     help="an interpreter that has fasttlogparser (default: this one)")
     args = ap.parse_args()
@@ -174,19 +191,25 @@ def main() -> int:
             if kernel:
                 ref_small.append(replay_process(small, extra_env=REFERENCE))
         base_big: list[tuple[float, float]] = []
-        if args.baseline:
-            base = Path(tmp) / "baseline"
-            subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(base),
-                            args.baseline], check=True)
+        base_small: list[tuple[float, float]] = []
+        if args.baseline or args.baseline_tree:
+            base = args.baseline_tree or Path(tmp) / "baseline"
+            if args.baseline:
+                subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(base),
+                                args.baseline], check=True)
+                subprocess.run([sys.executable, "setup.py", "build_ext", "--inplace"], cwd=base,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
             try:
                 replay_process(small, base)  # its bytecode cache
                 ours_big = []
                 for _ in range(args.repeats):  # interleaved: both see the same machine load
+                    base_small.append(replay_process(small, base))
                     ours_big.append(replay_process(big))
                     base_big.append(replay_process(big, base))
             finally:
-                subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base)],
-                               check=False)
+                if args.baseline:
+                    subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base)],
+                                   check=False)
         else:
             ours_big = []
             for _ in range(args.repeats):
@@ -242,11 +265,17 @@ def main() -> int:
         print(f"ratio, big log, whole replay vs fasttlogparser's parse alone: {ftp_s / big_s:.2f}x "
               "(target > 1: the whole replay ahead of the C++ parser)")
     if base_big:
-        base_s = statistics.median(t for t, _ in base_big)
-        print(f"ratio, big log, msgs/s of this tree vs {args.baseline}: {base_s / big_s:.2f}x (target >= 1) "
-              f"(peak {max(m for _, m in base_big):.0f} MB there)")
+        name = args.baseline or args.baseline_tree
+        base_s, base_small_s = (statistics.median(t for t, _ in base_big),
+                                statistics.median(t for t, _ in base_small))
+        print(f"baseline {name}: 200k log {base_small_s:.2f} s ({pym_s / base_small_s:.1f}x pymavlink), "
+              f"big log {base_s:.2f} s ({n_big / base_s / pym_rate:.1f}x; "
+              f"peak {max(m for _, m in base_big):.0f} MB)")
+        print(f"ratio, this tree vs {name}: 200k log {base_small_s / small_s:.2f}x, big log "
+              f"{base_s / big_s:.2f}x (target >= 1)")
     print(f"medians of {args.repeats}; {os.cpu_count()} cores; machine shared, compare within this run; "
-          f"{pymavlink_version()}")
+          f"{pymavlink_version()}; load average {os.getloadavg()[0]:.1f} at the end; "
+          f"kernels: {kernels_built()}")
     return 0
 
 
