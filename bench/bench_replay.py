@@ -206,6 +206,8 @@ def main() -> int:
                     base_small.append(replay_process(small, base))
                     ours_big.append(replay_process(big))
                     base_big.append(replay_process(big, base))
+                    if kernel:
+                        ref_big.append(replay_process(big, extra_env=REFERENCE))
             finally:
                 if args.baseline:
                     subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base)],
