@@ -37,6 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from companion._kernels import Kernel
+
 
 def rising_taper(length: int) -> np.ndarray:
     """The cosine edge c(j) = (1 - cos(pi (j + 1/2) / L)) / 2, j = 0..L-1 (sums to L/2)."""
@@ -103,6 +105,73 @@ def _running(total: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return np.cumsum(np.concatenate([total[None], rows]), axis=0)[-1]
 
 
+def side_by_side(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """The (n, 6) read-only view [a | b] of two (n, 3) float64 arrays when they are the two halves
+    of one array's rows (b's element [i, j] 24 bytes after a's, the same strides), else None.
+    Every element of the view is an element of a or of b."""
+    n = a.shape[0]
+    if (a.shape != (n, 3) or b.shape != (n, 3) or a.dtype != np.float64 or b.dtype != np.float64
+            or a.strides != b.strides or a.strides[1] != 8 or (n and a.strides[0] != 48)):
+        return None
+    if b.__array_interface__["data"][0] != a.__array_interface__["data"][0] + 24:
+        return None
+    return np.lib.stride_tricks.as_strided(a, shape=(n, 6), strides=(48, 8), writeable=False)
+
+
+def rows_minus_ref(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, lo: int,
+                   hi: int) -> np.ndarray:
+    """Rows lo..hi-1 of [old; [w f] - ref] as a fresh (hi - lo, 6) array: old (k, 6) as it is,
+    then each new row minus ref (one rounding each, however w and f are laid out)."""
+    k = old.shape[0]
+    out = np.empty((hi - lo, 6))
+    head = max(0, min(k, hi) - lo)
+    out[:head] = old[lo:lo + head]
+    a, z = max(lo, k) - k, hi - k
+    if z > a:
+        x = side_by_side(w, f)
+        if x is not None:  # one pass over 6 values a row: numpy's loops over 3 are 3-4x slower
+            np.subtract(x[a:z], ref, out=out[head:])
+        else:
+            np.subtract(w[a:z], ref[:3], out=out[head:, :3])
+            np.subtract(f[a:z], ref[3:], out=out[head:, 3:])
+    return out
+
+
+def _hop_sums_numpy(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, hops: int,
+                    rise_w: np.ndarray, fall_w: np.ndarray,
+                    var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per hop of b = len(rise_w) rows of [old; [w f] - ref] (:func:`rows_minus_ref`), the first
+    ``hops`` of them: the sums of x, rise_w x and fall_w x (hops, 6), and the per-sample variance
+    of hops var_from on (hops - var_from, 6); each hop reduced as alone (:func:`_hops`). The
+    reference of the compiled hop_sums (companion/solve/_kernel.c), tested equal to it bit for
+    bit."""
+    b = rise_w.shape[0]
+    xt = _hops(rows_minus_ref(old, w, f, ref, 0, hops * b), hops, b)
+    return (xt.sum(axis=0), (rise_w[:, None, None] * xt).sum(axis=0),
+            (fall_w[:, None, None] * xt).sum(axis=0), xt[:, var_from:].var(axis=0))
+
+
+def _hop_sums_kernel(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, hops: int,
+                     rise_w: np.ndarray, fall_w: np.ndarray,
+                     var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_hop_sums_numpy` in C: one pass over each hop, reading old, w and f where they
+    are (no joined copy, no transposed one)."""
+    out = np.frombuffer(KERNEL.module.hop_sums(old, w, f, ref, rise_w, fall_w, hops, var_from),
+                        np.float64).reshape(hops, 4, 6)
+    return out[:, 0], out[:, 1], out[:, 2], out[var_from:, 3]
+
+
+KERNEL = Kernel("companion.solve._kernel", ("hop_sums",))
+
+
+def hop_sums(old: np.ndarray, w: np.ndarray, f: np.ndarray, ref: np.ndarray, hops: int,
+             rise_w: np.ndarray, fall_w: np.ndarray,
+             var_from: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_hop_sums_numpy`, by the compiled kernel when it is on (the same floats)."""
+    return (_hop_sums_kernel if KERNEL.on else _hop_sums_numpy)(old, w, f, ref, hops, rise_w,
+                                                                 fall_w, var_from)
+
+
 class SegmentStats:
     """Accumulates one rest segment; :meth:`add` any number of samples, :meth:`summary` any time.
 
@@ -165,42 +234,44 @@ class SegmentStats:
             self._ref = np.concatenate([w[0], f[0]])
             self.t_first_s = float(t[0])
         self.t_last_s = float(t[-1])
-        old = self._buf.shape[0]
-        buf = np.empty((old + n_new, 6))
-        buf[:old] = self._buf
-        new = buf[old:].reshape(n_new, 2, 3)  # x - ref, as (x - ref) on the (n, 6) rows
-        new[:, 0] = w
-        new[:, 1] = f
-        new -= self._ref.reshape(2, 3)
-        self._buf = buf
+        old = self._buf
         self.n += n_new
         self.n_real += n_new if real is None else int(np.count_nonzero(real))
         b = self.block_len
         nb = self.n // b - self._done  # new hops for the batch means
         nf = min(self._done + nb, (self.n - self.taper_len) // b) - self._folded  # and the sum
         if nb > 0 or nf > 0:
-            # buf starts at hop _folded; one transposed copy serves both
-            xt = _hops(buf[:(self._done + nb - self._folded) * b], self._done + nb - self._folded,
-                       b)
+            # the rows from hop _folded on are old then x - ref; one pass over their hops serves both
+            m, lo = self._done + nb - self._folded, self._done - self._folded
+            # the white-noise fallback of summary() reads the per-hop variance, and only while
+            # there are fewer than min_blocks block means (merging leaves max_blocks / 2 >=
+            # min_blocks: never again)
+            var_from = lo if nb > 0 and len(self._complete) < self.min_blocks else m
+            sums, rises, falls, var = hop_sums(old, w, f, self._ref, m, self._rise_w, self._fall_w,
+                                               var_from)
             if nb > 0:
-                lo = self._done - self._folded
-                self._base_blocks(xt[:, lo:lo + nb])
+                self._base_blocks(rises[lo:], falls[lo:], var if var_from < m else None)
                 self._done += nb
             if nf > 0:
-                k = np.arange(self._folded * b, (self._folded + nf) * b)
-                wt = self._rise(k).reshape(nf, b)
-                # past the taper the weights are 1: 1.0 * x is x, and b ones sum to b exactly
+                # past the taper the weights are 1: 1.0 * x is x, and b ones (or their squares)
+                # sum to b exactly, so only the hops in the taper are weighed
                 nt = min(nf, max(0, -(-self.taper_len // b) - self._folded))
-                sums = xt[:, :nf].sum(axis=0)
+                w1 = np.full(nf, float(b))
+                w2 = w1.copy()
+                sums = sums[:nf].copy()
                 if nt:
-                    sums[:nt] = (wt[:nt].T[:, :, None] * xt[:, :nt]).sum(axis=0)
+                    wt = self._rise(np.arange(self._folded * b, (self._folded + nt) * b)).reshape(nt, b)
+                    xt = _hops(rows_minus_ref(old, w, f, self._ref, 0, nt * b), nt, b)
+                    sums[:nt] = (wt.T[:, :, None] * xt).sum(axis=0)
+                    w1[:nt] = wt.sum(axis=1)
+                    w2[:nt] = (wt * wt).sum(axis=1)
                 self._sum = _running(self._sum, sums)
-                self._w1 = float(_running(np.array(self._w1), wt.sum(axis=1)))
-                self._w2 = float(_running(np.array(self._w2), (wt * wt).sum(axis=1)))
+                self._w1 = float(_running(np.array(self._w1), w1))
+                self._w2 = float(_running(np.array(self._w2), w2))
                 self._folded += nf
-        cut = (self._folded * b) - (self.n - buf.shape[0])
-        if cut:
-            self._buf = buf[cut:].copy()
+        total = old.shape[0] + n_new
+        cut = (self._folded * b) - (self.n - total)  # rows before hop _folded: done with
+        self._buf = rows_minus_ref(old, w, f, self._ref, cut, total)
 
     def _rise(self, k: np.ndarray) -> np.ndarray:
         w = np.ones(k.shape[0])
@@ -208,15 +279,12 @@ class SegmentStats:
         w[early] = self._taper[k[early]]
         return w
 
-    def _base_blocks(self, xt: np.ndarray) -> None:
-        """Hops of H samples, (H, nb, 6) as :func:`_hops` lays them out: falling half of the
-        previous hump, rising half of the next. All hops at once, each exactly as alone."""
-        if len(self._complete) < self.min_blocks:
-            # only the white-noise fallback of summary() reads it, and only while there are fewer
-            # than min_blocks block means (merging leaves max_blocks / 2 >= min_blocks: never again)
-            self._raw_var_sum = _running(self._raw_var_sum, xt.var(axis=0))
-        rises = (self._rise_w[:, None, None] * xt).sum(axis=0)
-        falls = (self._fall_w[:, None, None] * xt).sum(axis=0)
+    def _base_blocks(self, rises: np.ndarray, falls: np.ndarray, var: np.ndarray | None) -> None:
+        """New hops of H samples, as their rising- and falling-half-weighted sums (nb, 6) (falling
+        half of the previous hump, rising half of the next) and, while summary()'s fallback may
+        need it, their per-sample variance."""
+        if var is not None:
+            self._raw_var_sum = _running(self._raw_var_sum, var)
         if self._rise_pending is not None:
             humps = np.concatenate([self._rise_pending[None], rises[:-1]]) + falls
         else:

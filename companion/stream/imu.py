@@ -21,6 +21,7 @@ from companion.autopilot import offset_param_names
 from companion.nav.constants import STANDARD_GRAVITY_M_S2
 from companion.pipeline import ImuBatch
 from companion.stream.clock import ClockCounters, StreamClock
+from companion.stream.kernel import KERNEL
 from companion.wire.heartbeat import is_autopilot
 
 # Best first: float before int16 (1 mrad/s is 14x the Earth rate), then ArduPilot's IMU0 streams.
@@ -74,7 +75,7 @@ class _Stream:
         self.held_seq0 = 0
         self.counters = ClockCounters()
         self.samples = 0
-        self.held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.held: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (epoch, t_s, w, f) runs
         self.held_span_s = 0.0
         self.released = False
         self.cal_epoch = 0  # the clock epoch (boot) the calibration decision is for
@@ -196,9 +197,13 @@ class ImuIngest:
                     key = (message, int(sysid))
                     self.other_systems[key] = self.other_systems.get(key, 0) + int(count)
                 a = a[mine]
-            ids = a["id"] if "id" in a.dtype.names else np.zeros(a.shape[0], np.uint8)
-            group = a["_compid"].astype(np.int64) * 256 + ids  # one stream per component and IMU id
-            present = distinct_ints(group)
+            compid = a["_compid"]
+            ids = a["id"] if "id" in a.dtype.names else None
+            if (compid == compid[0]).all() and (ids is None or (ids == ids[0]).all()):
+                present = [int(compid[0]) * 256 + (0 if ids is None else int(ids[0]))]  # the usual case
+            else:  # one stream per component and IMU id
+                group = compid.astype(np.int64) * 256 + (0 if ids is None else ids)
+                present = distinct_ints(group)
             for g in present:
                 sel = a if len(present) == 1 else a[group == g]
                 key = self._key(message, self.system_id, g // 256, g % 256)
@@ -222,19 +227,15 @@ class ImuIngest:
 
     def _clock(self, stream: _Stream, raw: np.ndarray, cols: _Cols) -> list[tuple[int, _Cols, np.ndarray]]:
         """Put the samples in clock order (companion.stream.clock): (epoch, columns, t_s) runs, strictly
-        increasing in time. Samples the clock still holds (reorder window, candidates for a new
-        clock) are kept for the next chunk, as plain columns (a structured array's concatenation
-        costs ~50 us, too much for the live path's one-sample chunks)."""
+        increasing in time. cols: the rows the clock held from the chunk before (stream.held_cols)
+        then the new ones (:func:`_columns`). Samples the clock still holds (reorder window,
+        candidates for a new clock) are kept for the next chunk, as plain columns (a structured
+        array's concatenation costs ~50 us, too much for the live path's one-sample chunks)."""
         clock = stream.clock
         seq0 = stream.next_seq
         stream.next_seq += raw.shape[0]
         releases = clock.feed(raw, seq0)
-        held = stream.held_cols
-        if held is not None:
-            cols = _Cols(*(np.concatenate([h, c]) for h, c in zip(held, cols, strict=True)))
-            base = stream.held_seq0
-        else:
-            base = seq0
+        base = stream.held_seq0 if stream.held_cols is not None else seq0
         runs = []
         for epoch, seqs, u in releases:
             k = seqs - base
@@ -270,8 +271,7 @@ class ImuIngest:
         if stream.clock is None:
             stream.clock = StreamClock(scale_us=1000 if ms else 1, wraps=ms, counters=stream.counters)
         raw = (a["time_boot_ms"] if ms else a["time_usec"]).astype(np.int64)
-        cols = _Cols(_acc_gyro_columns(a), a["_log_usec"].astype(np.int64), a["_pos"].astype(np.int64))
-        return self._take_runs(stream, self._clock(stream, raw, cols))
+        return self._take_runs(stream, self._clock(stream, raw, _columns(a, stream.held_cols)))
 
     def _take_runs(self, stream: _Stream, runs) -> list[tuple[StreamKey, int, ImuBatch]]:
         out = []
@@ -284,12 +284,12 @@ class ImuIngest:
                 stream.cal_epoch, stream.cal_since_pos, stream.cal_until_pos = epoch, boot_pos, None
                 stream.released = False
                 stream.offsets_rad_s = None
-            f, w = cols.x[:, :3], cols.x[:, 3:]
+            x = cols.x
             if stream.key.message != "HIGHRES_IMU":  # int16 mrad/s and mG (ArduPilot scaling)
-                w *= 1e-3
-                f *= MILLI_G_M_S2
+                x *= _INT16_SCALE
+            w, f = x[:, :3], x[:, 3:]  # the two halves of one array, as the pipeline's rows
             self._note_log_time(stream.log_map.setdefault(epoch, []), t_s, cols.log_usec)
-            part = (np.full(t_s.shape[0], epoch), t_s, w, f)
+            part = (epoch, t_s, w, f)
             if stream.released:
                 out.extend(self._emit(stream, *part))
             else:
@@ -305,9 +305,8 @@ class ImuIngest:
             return  # still the second of the last mark (the live path's usual case)
         last = math.floor(log_map[-1][0]) if log_map else math.floor(t_s[0]) - 1
         # one pair a second of IMU time: enough to place a segment in the tlog's time
-        marks = np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
-        for i in marks.tolist():
-            log_map.append((float(t_s[i]), int(log_usec[i])))
+        marks = second_marks(t_s, last)
+        log_map.extend(zip(t_s[marks].tolist(), log_usec[marks].tolist(), strict=True))
 
     def _release(self, stream: _Stream) -> list[tuple[StreamKey, int, ImuBatch]]:
         """Go on with what the parameters say by now (all of them, or PARAM_WAIT_S of waiting)."""
@@ -322,22 +321,18 @@ class ImuIngest:
             out.extend(self._emit(stream, *part))
         return out
 
-    def _emit(self, stream, epochs, t_s, w, f) -> list[tuple[StreamKey, int, ImuBatch]]:
+    def _emit(self, stream, epoch: int, t_s, w, f) -> list[tuple[StreamKey, int, ImuBatch]]:
+        """One run's samples (all of one clock epoch) as an ImuBatch."""
         if stream.offsets_rad_s is not None:
             w = w + stream.offsets_rad_s  # ArduPilot subtracted them: add back (docs/autopilots.md)
         stream.samples += t_s.shape[0]
         lsb_w, lsb_f = (0.0, 0.0) if stream.key.message == "HIGHRES_IMU" else (1e-3, MILLI_G_M_S2)
-        out = []
-        present = distinct_ints(epochs)
-        for epoch in present:
-            m = slice(None) if len(present) == 1 else epochs == epoch
-            out.append((stream.key, epoch, ImuBatch.adopt(  # w, f and t_s are ours alone
-                t_s=t_s[m], omega_b_rad_s=w[m], f_b_m_s2=f[m], message=stream.key.message,
-                gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
-                calibration_note=stream.note if stream.earth_rate_removed else "",
-                autopilot=self.autopilots.get(stream.key.sysid, autopilot.UNKNOWN),
-            )))
-        return out
+        return [(stream.key, epoch, ImuBatch.adopt(  # w, f and t_s are ours alone
+            t_s=t_s, omega_b_rad_s=w, f_b_m_s2=f, message=stream.key.message,
+            gyro_lsb_rad_s=lsb_w, accel_lsb_m_s2=lsb_f,
+            calibration_note=stream.note if stream.earth_rate_removed else "",
+            autopilot=self.autopilots.get(stream.key.sysid, autopilot.UNKNOWN),
+        ))]
 
     def newest_time_s(self, key: StreamKey) -> float | None:
         """IMU time (s) of the newest sample of stream key taken in so far (held ones included)."""
@@ -364,11 +359,12 @@ class ImuIngest:
         return int(marks[i][1] + (t_s - marks[i][0]) * 1e6)
 
 
-_ACC_GYRO = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro")
+_GYRO_ACC = ("xgyro", "ygyro", "zgyro", "xacc", "yacc", "zacc")
+_INT16_SCALE = np.array([1e-3] * 3 + [MILLI_G_M_S2] * 3)  # mrad/s -> rad/s, mG -> m/s^2
 
 
 class _Cols(NamedTuple):
-    """What the ingestion keeps of IMU rows: (n, 6) float64 acc then gyro (the message's units),
+    """What the ingestion keeps of IMU rows: (n, 6) float64 gyro then acc (the message's units),
     tlog time (us) and byte position."""
 
     x: np.ndarray
@@ -376,24 +372,73 @@ class _Cols(NamedTuple):
     pos: np.ndarray
 
 
-def _acc_gyro_columns(rows: np.ndarray) -> np.ndarray:
-    """acc and gyro as one fresh (n, 6) float64 array.
-
-    Every IMU message has the six fields side by side with one type: read them as one strided
-    (n, 6) view and convert in a single pass (field by field as a fallback)."""
-    fields = [rows.dtype.fields[name] for name in _ACC_GYRO]
-    kind, first = fields[0][0], fields[0][1]
-    side_by_side = all(t == kind and off == first + j * kind.itemsize
+def _gyro_acc_columns_numpy(rows: np.ndarray, x: np.ndarray) -> None:
+    """gyro then acc of structured IMU rows into x (n, 6) float64: the reference. Every IMU
+    message has the six fields side by side with one type, acc first: two strided (n, 3) views
+    converted into place (field by field as a fallback)."""
+    fields = [rows.dtype.fields[name] for name in _GYRO_ACC]
+    kind, first = fields[3][0], fields[3][1]  # xacc
+    side_by_side = all(t == kind and off == first + ((j + 3) % 6) * kind.itemsize
                        for j, (t, off) in enumerate(fields))
     if side_by_side and rows.flags.c_contiguous and rows.shape[0]:
         raw = np.ndarray((rows.shape[0], 6), dtype=kind, buffer=rows, offset=first,
                          strides=(rows.dtype.itemsize, kind.itemsize))
-        x = raw.astype(np.float64)
+        np.copyto(x[:, :3], raw[:, 3:])  # the exact conversions astype(np.float64) does
+        np.copyto(x[:, 3:], raw[:, :3])
     else:
-        x = np.empty((rows.shape[0], 6))
-        for j, name in enumerate(_ACC_GYRO):
+        for j, name in enumerate(_GYRO_ACC):
             x[:, j] = rows[name]
+
+
+def _gyro_acc_columns(rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """gyro and acc as one (n, 6) float64 array: a fresh one, or written into out (n, 6)
+    C-contiguous. The compiled kernel when it is on and the rows are contiguous little-endian
+    float32 or int16 fields (every IMU message), in one pass over the rows; else
+    :func:`_gyro_acc_columns_numpy`. The same floats either way (tests/test_imu.py)."""
+    x = np.empty((rows.shape[0], 6)) if out is None else out
+    kinds = {rows.dtype.fields[name][0].str for name in _GYRO_ACC}
+    if KERNEL.on and rows.flags.c_contiguous and len(kinds) == 1 and kinds <= {"<f4", "<i2"}:
+        offsets = tuple(rows.dtype.fields[name][1] for name in _GYRO_ACC)
+        KERNEL.module.columns(rows, offsets, "f" if kinds == {"<f4"} else "h", x)
+    else:
+        _gyro_acc_columns_numpy(rows, x)
     return x
+
+
+def _columns(rows: np.ndarray, held: _Cols | None) -> _Cols:
+    """The held rows (None: none) then the IMU rows' columns, each in one pass: gyro and acc
+    converted straight into place behind the held ones; the tlog time and byte position are
+    the rows' own int64 fields, read where they are when nothing is held (the runs use them
+    at once, and what stays held is copied)."""
+    log, pos = rows["_log_usec"], rows["_pos"]
+    if held is None:
+        return _Cols(_gyro_acc_columns(rows), np.asarray(log, dtype=np.int64),
+                     np.asarray(pos, dtype=np.int64))
+    k = held.x.shape[0]
+    x = np.empty((k + rows.shape[0], 6))
+    x[:k] = held.x
+    _gyro_acc_columns(rows, x[k:])
+    return _Cols(x, np.concatenate([held.log_usec, log.astype(np.int64, copy=False)]),
+                 np.concatenate([held.pos, pos.astype(np.int64, copy=False)]))
+
+
+def _second_marks_numpy(t_s: np.ndarray, last: int) -> np.ndarray:
+    """Where the whole second of t_s goes up (index 0: above ``last``): the reference."""
+    return np.flatnonzero(np.diff(np.floor(t_s), prepend=last) > 0)
+
+
+def second_marks(t_s: np.ndarray, last: int) -> np.ndarray:
+    """:func:`_second_marks_numpy` of non-decreasing times (a clock run's are increasing): the
+    first sample at or after each whole second s, last < s <= t_s[-1], by binary search instead
+    of four passes over the samples (floor(t) >= s exactly when t >= s, for a whole s). Times
+    that start below ``last``, or that span many more seconds than they have samples, go to the
+    reference."""
+    n = t_s.shape[0]
+    if n < 2 or not math.floor(t_s[0]) >= last or not t_s[-1] - last <= 4 * n:
+        return _second_marks_numpy(t_s, last)
+    seconds = np.arange(last + 1, math.floor(t_s[-1]) + 1, dtype=np.float64)
+    idx = np.searchsorted(t_s, seconds, side="left")
+    return idx[np.diff(idx, prepend=-1) > 0]  # a gap of several seconds: one mark
 
 
 def distinct_ints(values: np.ndarray) -> list[int]:

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from companion.nav.rotation import rodrigues
+from companion.stream.kernel import KERNEL
 
 # Samples summed into one rotation vector: 0.64 s at 50 Hz, 0.16 s at 200 Hz (a 180 deg turn in
 # 10 s is 12 deg a block at 50 Hz: about one axis, exact; the live path pays one exponential per
@@ -31,6 +32,37 @@ def product(mats: np.ndarray) -> np.ndarray:
             mats = np.concatenate([mats, np.eye(3)[None]])
         mats = mats[0::2] @ mats[1::2]
     return mats[0]
+
+
+def block_sums(theta: np.ndarray) -> np.ndarray:
+    """(m BLOCK, 3) rows summed over each block of BLOCK, in row order from 0.0: what
+    ``theta.reshape(-1, BLOCK, 3).sum(axis=1)`` gives, bit for bit (tests/test_turn.py), in a third
+    of its time (numpy's reduction over the middle axis runs an inner loop of 3 values)."""
+    rows = theta.reshape(-1, BLOCK, 3)
+    acc = np.zeros((rows.shape[0], 3))
+    for i in range(BLOCK):
+        acc += rows[:, i]
+    return acc
+
+
+def _theta_blocks_numpy(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
+    """The rotation vectors of ``blocks`` blocks from row start: theta = omega dt (n, 3) summed
+    over each block (:func:`block_sums`). The reference of the compiled theta_blocks
+    (companion/stream/_kernel.c), tested equal to it bit for bit."""
+    end = start + blocks * BLOCK
+    with np.errstate(all="ignore"):
+        return block_sums(omega[start:end] * dt[start:end, None])
+
+
+def _theta_blocks_kernel(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
+    """:func:`_theta_blocks_numpy` in C: one pass, reading omega where it is (any strides)."""
+    return np.frombuffer(KERNEL.module.theta_blocks(omega, dt, start, blocks, BLOCK),
+                         np.float64).reshape(blocks, 3)
+
+
+def theta_blocks(omega: np.ndarray, dt: np.ndarray, start: int, blocks: int) -> np.ndarray:
+    """:func:`_theta_blocks_numpy`, by the compiled kernel when it is on (the same floats)."""
+    return (_theta_blocks_kernel if KERNEL.on else _theta_blocks_numpy)(omega, dt, start, blocks)
 
 
 def _rodrigues_one(x: float, y: float, z: float) -> np.ndarray:
@@ -90,26 +122,26 @@ class GyroIntegrator:
         n = t_s.shape[0]
         if n == 0:
             return
+        omega_b_rad_s = np.asarray(omega_b_rad_s, dtype=np.float64)
         first = 0.0 if self._t_last is None else float(t_s[0]) - self._t_last
         dt = np.empty(n)
         dt[0] = first
         dt[1:] = np.diff(t_s)
         self._t_last = float(t_s[-1])
         self.seconds += float(dt.sum())
-        with np.errstate(all="ignore"):
-            theta = omega_b_rad_s * dt[:, None]
         head = min(n, BLOCK - self._count)  # what completes the open block
-        self._add(theta[:head])
+        with np.errstate(all="ignore"):
+            self._add(omega_b_rad_s[:head] * dt[:head, None])
         if self._count < BLOCK:
             return
         self._close_block()
-        rest = theta[head:]
-        full = rest.shape[0] // BLOCK * BLOCK
+        full = (n - head) // BLOCK
         if full:
             with np.errstate(all="ignore"):
-                blocks = rodrigues(rest[:full].reshape(-1, BLOCK, 3).sum(axis=1))
+                blocks = rodrigues(theta_blocks(omega_b_rad_s, dt, head, full))
                 self.rotation = self.rotation @ product(blocks)
-        self._add(rest[full:])
+        with np.errstate(all="ignore"):
+            self._add(omega_b_rad_s[head + full * BLOCK:] * dt[head + full * BLOCK:, None])
 
     def _add(self, theta: np.ndarray) -> None:
         """Rows of rotation vectors into the open block, in sample order, as push() adds them."""
