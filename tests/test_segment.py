@@ -353,8 +353,10 @@ def test_a_piece_of_a_few_samples_still_counts_its_samples_and_its_time(lengths)
 
 def test_pieces_pool_their_block_scatter_with_the_sum_of_their_degrees_of_freedom():
     """Two pieces with K1 and K2 block means: the pooled covariance has nu = (K1 - 1) + (K2 - 1)
-    degrees of freedom (the textbook pooled variance sum((K_i - 1) S_i) / nu), reported as nu + 1
-    blocks, and its Student factor nu / (nu - 2) (student_inflation) is that of nu."""
+    degrees of freedom (the pooled variance sum((K_i - 1) S_i) / nu, each scatter divided by its
+    expectation for white noise, (K_i - 1)(1 - 2 rho / K_i), rho = 1/6 for blocks of one hump:
+    neighbours share a half-ramp), reported as nu + 1 blocks, and its Student factor
+    nu / (nu - 2) (student_inflation) is that of nu."""
     pieces, _ = _pieces(100.0, (3000, 4400), 4)
     own = [p.summary() for p in pieces.pieces if p.n]
     k = [q.blocks for q in own]
@@ -365,7 +367,7 @@ def test_pieces_pool_their_block_scatter_with_the_sum_of_their_degrees_of_freedo
     # each piece's scatter without its own factors (its cov = S_i x variance_factor_i x t_(K_i - 1))
     s = [q.cov_omega_rad2_s2 / (q.variance_factor * (ki - 1) / (ki - 3))
          for q, ki in zip(own, k, strict=True)]
-    pooled = ((k[0] - 1) * s[0] + (k[1] - 1) * s[1]) / nu
+    pooled = ((k[0] - 1) * s[0] + (k[1] - 1) * s[1]) / sum((ki - 1) * (1 - 1 / (3 * ki)) for ki in k)
     w = np.array([q.weight_sum for q in own])
     factor = sum(q.variance_factor * wi**2 for q, wi in zip(own, w, strict=True)) / w.sum() ** 2
     np.testing.assert_allclose(joined.cov_omega_rad2_s2, pooled * factor * nu / (nu - 2), rtol=1e-9)

@@ -325,6 +325,25 @@ class SegmentStats:
             self._complete = [0.5 * (c[i] + c[i + 1]) for i in range(0, len(c), 2)]
             self._group *= 2
 
+    def _block_weights(self) -> tuple[float, float]:
+        """sum(u) and sum(u^2) of the weights of one block of g humps (module docstring)."""
+        g, h = self._group, self.block_len
+        return g * self._hump_sum, (g - 1) * h + 2.0 * self._ramp_sq
+
+    def block_scatter(self) -> tuple[np.ndarray, int, float] | None:
+        """The block means' scatter in per-sample long-run units, whatever their number:
+        (sum_k (b_k - b_mean)(b_k - b_mean)^T sum(u)^2 / sum(u^2) (6, 6), K, rho), rho the
+        correlation of neighbouring blocks for white noise, 1 / (8 g - 2) (they share one
+        half-ramp: module docstring). None with fewer than 2 block means."""
+        nblk = len(self._complete)
+        if nblk < 2:
+            return None
+        means = np.asarray(self._complete)
+        d = means - means.mean(axis=0)
+        u1, u2 = self._block_weights()
+        return ((d[:, :, None] * d[:, None, :]).sum(axis=0) * (u1 * u1 / u2), nblk,
+                1.0 / (8.0 * self._group - 2.0))
+
     def summary(self) -> SegmentSummary:
         """Means and their covariance as of the newest sample; ValueError when empty."""
         if self.n == 0:
@@ -342,10 +361,9 @@ class SegmentStats:
             means = np.asarray(self._complete)
             d = means - means.mean(axis=0)
             scatter = (d[:, :, None] * d[:, None, :]).sum(axis=0) / (nblk - 1)
-            g, h = self._group, self.block_len
-            u1 = g * self._hump_sum  # block weights: sum u and sum u^2 (module docstring)
-            u2 = (g - 1) * h + 2.0 * self._ramp_sq
+            u1, u2 = self._block_weights()
             cov = scatter * (u1 * u1 / u2) * factor * student_inflation(nblk - 1)
+            g, h = self._group, self.block_len
             model, blocks = "batch means", nblk
             block_s = g * h * self.sample_period_s
         else:
@@ -378,14 +396,17 @@ class PiecewiseStats:
 
     Joined: the mean weighted by each piece's sum of taper weights W_p. The pieces are one
     sensor in one vibration environment: one per-sample long-run covariance S_eff serves them
-    all, pooled from the block scatters of every piece with batch means (each by its K_p - 1
-    degrees of freedom; with Student's factor for their sum: module docstring), or when at most
-    one has them, taken from the piece with the most block means; the joined mean has
-    cov = S_eff sum_p w2_p / W^2. (One piece's scatter alone had that piece's few degrees of
-    freedom: through 5 % bursty loss, half the lossy fixes of a rest had a smaller sigma than the
-    intact one.) (Each piece's own estimate would not do: a
-    short piece falls back to the per-sample variance, vibration included, and 60 short pieces
-    made a 3.5 km fix look like 420 km.)
+    all, pooled from the block scatters of every piece with at least 2 block means (each by its
+    K_p - 1 degrees of freedom, its expectation for white noise divided out; with Student's
+    factor for their sum: module docstring) once they add up to the min_blocks - 1 of one
+    segment, else the white-noise formula of the piece that weighs most; the joined mean has
+    cov = S_eff sum_p w2_p / W^2. (Through bursty loss the pieces of a rest had 5-7 blocks each:
+    when only pieces of min_blocks counted, S_eff came from the 8 of one piece, its correlations
+    -0.65 to -0.79 for independent axes, and the outage test split two quiet rests.) (One
+    piece's scatter alone had that piece's few degrees of freedom: through 5 % bursty loss, half
+    the lossy fixes of a rest had a smaller sigma than the intact one.) (Each piece's own
+    estimate would not do: a short piece falls back to the per-sample variance, vibration
+    included, and 60 short pieces made a 3.5 km fix look like 420 km.)
     """
 
     def __init__(self, make) -> None:
@@ -430,26 +451,52 @@ class PiecewiseStats:
         f = sum(a * q.f_b_m_s2 for a, q in zip(share, parts, strict=True))
         factor = sum(q.variance_factor * q.weight_sum**2 for q in parts) / total**2
         noise = max(parts, key=lambda q: (np.isfinite(q.cov_omega_rad2_s2).all(), q.blocks, q.weight_sum))
-        pooled = [q for q in parts if q.blocks and np.isfinite(q.cov_omega_rad2_s2).all()
-                  and np.isfinite(q.cov_f_m2_s4).all()]
-        if len(pooled) > 1:  # every piece's block scatter, each by its degrees of freedom
-            dof = [q.blocks - 1 for q in pooled]
-            nu = sum(dof)
-            # S_eff of a piece: its cov / (variance_factor x its own Student factor)
-            c = [d / (q.variance_factor * student_inflation(d) * nu)
-                 for d, q in zip(dof, pooled, strict=True)]
-            s_w = sum(a * q.cov_omega_rad2_s2 for a, q in zip(c, pooled, strict=True))
-            s_f = sum(a * q.cov_f_m2_s4 for a, q in zip(c, pooled, strict=True))
-            scale, blocks = factor * student_inflation(nu), nu + 1
-        else:  # S_eff = cov / variance_factor of that piece
+        scatters = [b for b in (p.block_scatter() for p in self.pieces if p.n)
+                    if b is not None and np.isfinite(b[0]).all()]
+        nu = sum(k - 1 for _, k, _ in scatters)
+        if nu >= self.pieces[0].min_blocks - 1:  # every piece's block scatter, K_p - 1 each
+            # E[scatter_p] = S_eff (K_p - 1)(1 - 2 rho_p / K_p) for white noise whose neighbouring
+            # blocks correlate by rho_p (sum_k Var(b_k) - K Var(mean b)): a 17 % low variance for
+            # a piece of 2 blocks, 4 % for 8; divided out (correlated noise has a larger rho,
+            # tones a smaller: the white one is the least correction the data can need)
+            s_eff = sum(b for b, _, _ in scatters) / sum((k - 1) * (1.0 - 2.0 * rho / k)
+                                                         for _, k, rho in scatters)
+            s_w, s_f = s_eff[:3, :3], s_eff[3:, 3:]
+            scale, blocks, model = factor * student_inflation(nu), nu + 1, "batch means"
+        else:  # S_eff = cov / variance_factor of the piece with the most samples (white)
             s_w, s_f, blocks = noise.cov_omega_rad2_s2, noise.cov_f_m2_s4, noise.blocks
-            scale = factor / noise.variance_factor
+            scale, model = factor / noise.variance_factor, noise.noise_model
         return SegmentSummary(
             omega_b_rad_s=omega, f_b_m_s2=f, cov_omega_rad2_s2=s_w * scale,
             cov_f_m2_s4=s_f * scale, t_start_s=parts[0].t_start_s,
             t_end_s=parts[-1].t_end_s, samples=sum(q.samples for q in parts), blocks=blocks,
-            block_s=noise.block_s, noise_model=f"{noise.noise_model} ({len(parts)} pieces)",
+            block_s=noise.block_s, noise_model=f"{model} ({len(parts)} pieces)",
             variance_factor=factor, weight_sum=total)
+
+
+def shrink_correlations(cov: np.ndarray, dof: int) -> np.ndarray:
+    """A covariance estimated with ``dof`` degrees of freedom, its correlations shrunk toward
+    zero: (1 - lam) cov + lam diag(cov), the variances kept.
+
+    lam = sum_(i<j) Var(r_ij) / sum_(i<j) r_ij^2, clipped to [0, 1]: the intensity of Schaefer &
+    Strimmer (Stat. Appl. Genet. Mol. Biol. 4(1), art. 32, 2005; their target "D", diagonal with
+    unequal variances), with the normal-theory variance of a sample correlation,
+    Var(r) = (1 - r^2)^2 / dof (Fisher). Correlations the size of their own sampling noise go,
+    real ones (far beyond it) stay. Why: the quadratic form d^T C^-1 d weighs each direction by
+    the inverse of its estimated variance, and the smallest eigenvalues of a covariance estimated
+    from few samples are biased low (eigenvalue spreading; Ledoit & Wolf, J. Multivar. Anal.
+    88(2), 2004), so the form is too large in those directions. dof <= 0 or a zero variance:
+    cov as it is."""
+    c = np.asarray(cov, dtype=np.float64)
+    sd = np.sqrt(np.diag(c))
+    if dof <= 0 or not np.all(sd > 0) or not np.all(np.isfinite(c)):
+        return c
+    r = (c / np.outer(sd, sd))[np.triu_indices(c.shape[0], 1)]
+    spread = float((r * r).sum())
+    if spread == 0.0:
+        return c
+    lam = min(1.0, float(((1.0 - r * r) ** 2).sum()) / dof / spread)
+    return (1.0 - lam) * c + lam * np.diag(np.diag(c))
 
 
 def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: np.ndarray,
@@ -462,6 +509,17 @@ def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: n
     rest (its batch means, cov / variance_factor: module docstring). Before: the segment's
     tapered mean with its own covariance. Independent, so the difference has the sum of both.
     Gyro and specific force are tested apart (their cross-covariance is not kept) and added.
+
+    The covariance of batch means has K - 1 degrees of freedom, and through bursty loss a rest
+    is many short pieces whose pooled covariance has few (PiecewiseStats): its correlations are
+    shrunk toward zero by their own sampling noise (:func:`shrink_correlations`). With 11 batch
+    means, correlations of -0.44 and -0.61 between independent accelerometer axes made a quiet
+    rest 110 chi-square units off where the variances alone give 22 (seed 378 of
+    tests/helpers_operation.py; the threshold is 38). Monte Carlo (3 independent axes per part,
+    chi-square(6) at 1e-6): the false alarms per outage fall from 2.4 % to 0.4 % with 8 batch
+    means, from 0.6 % to 0.1 % with 11, 0.13 % to 0.03 % with 16, and a displacement of
+    noncentrality 64 (a 1 deg turn of a tactical-grade rest tilted 3 deg) is still seen as often
+    (86 %, 90 %, 93 % against 89 %, 91 %, 93 %).
 
     fill_sd: (n, 6) the 1-sigma of each fill's error among the samples after (0 where one
     arrived; companion.stream.gapfill). Fills are not data: their share of the Hann mean, at most
@@ -477,10 +535,11 @@ def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: n
     h_factor = float((h * h).sum() / h.sum() ** 2)
     stat = 0.0
     fill = np.zeros(6) if fill_sd is None else h @ np.asarray(fill_sd, dtype=np.float64) / h.sum()
+    dof = pre.blocks - 1  # the white fallback (blocks 0) is diagonal: nothing to shrink
     for before, cov, after, sd in ((pre.omega_b_rad_s, pre.cov_omega_rad2_s2, w, fill[:3]),
                                    (pre.f_b_m_s2, pre.cov_f_m2_s4, f, fill[3:])):
         mean = h @ after / h.sum()
-        v = cov * (1.0 + h_factor / pre.variance_factor) + np.diag(sd * sd)
+        v = shrink_correlations(cov, dof) * (1.0 + h_factor / pre.variance_factor) + np.diag(sd * sd)
         # the float32 resolution of the readings bounds the noise from below (noiseless inputs)
         v = v + np.diag((np.abs(before) * 2.0**-24) ** 2 + 1e-30)
         d = mean - before
