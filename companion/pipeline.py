@@ -524,6 +524,8 @@ class _Run:
         self.block = max(4, round(s.estimate.batch_block_s * rate_hz))
         # outage test: [detector] settle_s of samples after it, chi-square(6) at OUTAGE_FALSE_ALARM
         self.check_rows = max(8, round(s.detector.settle_s * rate_hz))
+        # motion inside that window: the rows the detector's low-pass reached back from it
+        self.reach = 2 * cfg.half_window
         self.outage_threshold = chi2_isf(OUTAGE_FALSE_ALARM, 6)
         self.filler = GapFiller(self.period_s)
         self.n = 0  # rows given to the detector
@@ -865,19 +867,7 @@ class Pipeline:
             return
         check = seg.check
         seg.check = None
-        stat = math.inf
-        armed = any(check.t_start_s <= t <= check.t_end_s for t in self._armed_times)
-        if check.pre is not None and not armed:
-            skip = check.first - seg.transferred
-            _, ww, ff, _ = seg.fifo.peek(skip, run.check_rows)
-            sd = None
-            if check.fills:
-                sd = np.zeros((ww.shape[0], 6))
-                for at, row in check.fills:
-                    if at < sd.shape[0]:
-                        sd[at] = row
-            stat = outage_statistic(check.pre, ww, ff, sd)
-        if stat <= run.outage_threshold:
+        if self._outage_agrees(run, seg, check, run.check_rows):
             self._counters.outages_bridged += 1
             self._set_state(check.state, check.t_end_s, events)
             self._settle_rows(run, seg, events)
@@ -889,6 +879,21 @@ class Pipeline:
         run.detector.restart()
         run.recent = _Rows(first=run.n)
         self._set_state("moving", check.t_end_s, events)
+
+    def _outage_agrees(self, run: _Run, seg: _Segment, check: _OutageCheck, rows: int) -> bool:
+        """The first ``rows`` rows after the outage agree with the rest before it
+        (segment.outage_statistic at most the threshold) and no arming was reported in it."""
+        armed = any(check.t_start_s <= t <= check.t_end_s for t in self._armed_times)
+        if check.pre is None or armed:
+            return False
+        _, ww, ff, _ = seg.fifo.peek(check.first - seg.transferred, rows)
+        sd = None
+        if check.fills:
+            sd = np.zeros((ww.shape[0], 6))
+            for at, row in check.fills:
+                if at < sd.shape[0]:
+                    sd[at] = row
+        return outage_statistic(check.pre, ww, ff, sd) <= run.outage_threshold
 
     def _break(self, t_next: float, backwards: bool, events) -> None:
         """A gap or a backwards clock before the sample at t_next: the run ends."""
@@ -1305,6 +1310,15 @@ class Pipeline:
     def _close(self, run: _Run, cause: str, end_t: float, events) -> None:
         seg = run.seg
         run.seg = None
+        if seg.check is not None and cause == "motion":
+            # motion inside an outage test's window: the rows before it that the detector's
+            # low-pass did not reach from the motion, if at least half the window, are the test
+            # (ending the rest at the outage's start cut a rest 3.6 s short when a turn began
+            # 0.8 s after a 2.8 s outage: seed 411 of tests/helpers_operation.py)
+            rows = seg.n_rest - run.reach - seg.check.first
+            if rows >= max(8, run.check_rows // 2) and self._outage_agrees(run, seg, seg.check, rows):
+                self._counters.outages_bridged += 1
+                seg.check = None
         pending = seg.check is not None
         if seg.check is not None:  # ended before its outage test: nothing after the outage counts
             seg.n_rest = seg.check.first
