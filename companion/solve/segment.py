@@ -519,7 +519,11 @@ def outage_statistic(pre: SegmentSummary, omega_b_rad_s: np.ndarray, f_b_m_s2: n
     chi-square(6) at 1e-6): the false alarms per outage fall from 2.4 % to 0.4 % with 8 batch
     means, from 0.6 % to 0.1 % with 11, 0.13 % to 0.03 % with 16, and a displacement of
     noncentrality 64 (a 1 deg turn of a tactical-grade rest tilted 3 deg) is still seen as often
-    (86 %, 90 %, 93 % against 89 %, 91 %, 93 %).
+    (86 %, 90 %, 93 % against 89 %, 91 %, 93 %). The price: where two axes really correlate by
+    0.9, a displacement along their weakest direction is seen less often (24 % against 91 % with
+    11 batch means); sensor noise after batch means is not like that. A turn about the true
+    vertical leaves the specific force as it was: only the gyro sees it (the Earth rate's
+    horizontal part turned, ~1e-6 rad/s per degree), neither test can in one second.
 
     fill_sd: (n, 6) the 1-sigma of each fill's error among the samples after (0 where one
     arrived; companion.stream.gapfill). Fills are not data: their share of the Hann mean, at most
