@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 import subprocess
 import sys
 import threading
@@ -262,7 +263,9 @@ def test_a_live_sighting_moves_the_fix_at_once_and_replays_the_same(sim, tmp_pat
     assert rc == 0 and codes == [0], printed.getvalue()
     answer = json.loads(printed.getvalue())
     assert answer["outcome"] == "applied" and answer["landmark"] == "beacon"
-    assert len(answer["sender"]) == 32  # companion sight's Zenoh id, as its publisher said
+    # companion sight's Zenoh id, as its publisher said: 128 bits in hex, without leading zeros
+    # (31 digits for one id in 16)
+    assert re.fullmatch(r"[0-9a-f]{1,32}", answer["sender"]), answer["sender"]
     fixes = [e for e in events if isinstance(e, FixUpdate)]
     k = next(i for i, e in enumerate(fixes) if e.fix.lon_deg is not None)
     assert k > 0 and fixes[k - 1].fix.lon_deg is None  # the sighting gave the longitude, at once:
