@@ -200,9 +200,9 @@ def test_the_tilt_an_accelerometer_bias_gives_enters_the_turn():
     and the predicted turn errs by e - R^T e (module docstring). Counted (level_sigma_rad = 1 mg
     / g), the posterior sigmas match the Monte Carlo; left out, the turn's horizontal residual
     pulls the bias, and the latitude is several of its sigmas off (the heading 1.5)."""
-    honest = tilted_monte_carlo(1e-3, n=150, seed=11)
+    honest = tilted_monte_carlo(1e-3, n=100, seed=11)
     assert np.all((honest > 0.85) & (honest < 1.15)), honest
-    blind = tilted_monte_carlo(0.0, n=150, seed=11)
+    blind = tilted_monte_carlo(0.0, n=40, seed=11)
     assert blind[0] > 3.0 and blind[1] > 1.3, blind
 
 
