@@ -47,8 +47,9 @@ what the measured and the predicted rotation get wrong, independent of one anoth
   of variance 2 (1 - cos theta) level_sigma^2 per axis (nothing on the vertical, to first order).
   For a tactical accelerometer (0.5 mg) after a 90 deg turn that is 0.7 mrad, more than the scale
   factor's 0.5; left out, the turn's horizontal residual, which only the bias (b dt) can absorb,
-  pulled the horizontal bias and with it the heading: 1.2-1.4 times its sigma rms, in a Monte
-  Carlo of a tactical two-position rest (tests/test_nav_multiposition.py).
+  pulled the bias and with it the fix: with a 1 mg bias the latitude 7 and the heading 1.6 times
+  their sigmas rms (a Monte Carlo in tests/test_nav_multiposition.py), and in a tactical
+  operation of the scenario bench the heading 1.18 times (0.84 with the term).
 
 What the turn removes: b's component along the horizontal, which flips sign in the navigation frame
 while b does not; the vertical component keeps the same sign in every rest, so it stays where its
