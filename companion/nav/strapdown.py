@@ -131,6 +131,21 @@ def _cumtrapz(y: np.ndarray, dt: np.ndarray) -> np.ndarray:
     return out
 
 
+def lost_runs(lost: np.ndarray) -> np.ndarray:
+    """The lengths of the runs of True in ``lost`` (1-D bool), in order."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], np.asarray(lost, dtype=np.int8), [0]))))
+    return edges[1::2] - edges[::2]
+
+
+def roughness_sums(x: np.ndarray, real: np.ndarray) -> tuple[np.ndarray, int]:
+    """Per axis, the sum of d_k^2, d_k = x_k - (x_(k-1) + x_(k+1)) / 2 (linear interpolation's
+    error), over the samples k of x (n, 3) that arrived with both neighbours; and their count."""
+    trio = real[1:-1] & real[:-2] & real[2:]
+    with np.errstate(all="ignore"):  # a reading beyond any sensor: inf, and nothing joins on it
+        d = (x[1:-1] - 0.5 * (x[:-2] + x[2:]))[trio]
+        return np.sum(d * d, axis=0), int(d.shape[0])
+
+
 def fill_variance(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> float:
     """The variance (per axis, (x's unit x s)^2) that the samples which did not arrive add to an
     integral of x (n, 3) over t_s, when they were filled (companion.stream.gapfill).
@@ -147,13 +162,11 @@ def fill_variance(t_s: np.ndarray, x: np.ndarray, real: np.ndarray | None) -> fl
     lost = ~real
     if not lost.any():
         return 0.0
-    trio = real[1:-1] & real[:-2] & real[2:]
-    d = (x[1:-1] - 0.5 * (x[:-2] + x[2:]))[trio]
-    if d.shape[0] < 3:  # nothing to measure the signal's roughness on
+    sums, count = roughness_sums(x, real)
+    if count < 3:  # nothing to measure the signal's roughness on
         raise ValueError("too few samples arrived in a row to tell what the lost ones missed")
-    var_d = float(np.max(np.mean(d * d, axis=0)))
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], lost.astype(np.int8), [0]))))
-    runs = edges[1::2] - edges[::2]  # lengths of the runs of fills
+    var_d = float(np.max(sums / count))
+    runs = lost_runs(lost)  # lengths of the runs of fills
     period_s = float(np.median(np.diff(t_s)))
     return float(np.sum(runs.astype(float) ** 2)) * period_s**2 * var_d
 

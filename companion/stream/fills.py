@@ -2,7 +2,8 @@
 multi-position alignment joins them by, companion.nav.multiposition): a running ledger of the runs
 of fills and of the signal's roughness, read at each rest's reference sample.
 
-The bound is companion.nav.strapdown.fill_variance's, kept as it is there, streamed: a fill's
+The bound is companion.nav.strapdown.fill_variance's, streamed with its own pieces (roughness_sums,
+lost_runs): a fill's
 error e_k enters the rectangle-rule integral as dt e_k; its variance is taken as that of linear
 interpolation from its neighbours, d_k = x_k - (x_(k-1) + x_(k+1)) / 2, measured on the real
 samples whose neighbours arrived too; a run of m fills may share its error, var <= m^2 var
@@ -19,6 +20,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
+from companion.nav.strapdown import lost_runs, roughness_sums
 
 
 class FillMark(NamedTuple):
@@ -85,12 +88,9 @@ class FillLedger:
         # roughness on the trios, the two samples carried from before included
         xs = np.concatenate([np.array([x for x, _ in self._last], dtype=float).reshape(-1, 3), w])
         rs = np.concatenate([np.array([r for _, r in self._last], dtype=bool), ok])
-        if xs.shape[0] >= 3:
-            trio = rs[1:-1] & rs[:-2] & rs[2:]
-            with np.errstate(all="ignore"):  # a reading beyond any gyro: inf, and no alignment
-                d = (xs[1:-1] - 0.5 * (xs[:-2] + xs[2:]))[trio]
-                self.rough_sum += np.sum(d * d, axis=0)
-            self.rough_count += int(d.shape[0])
+        sums, count = roughness_sums(xs, rs)
+        self.rough_sum += sums
+        self.rough_count += count
         self._last = [(tuple(float(v) for v in xs[i]), bool(rs[i])) for i in range(max(0, xs.shape[0] - 2),
                                                                                     xs.shape[0])]
         # runs of fills, the open one continued
@@ -99,8 +99,7 @@ class FillLedger:
             self.runs_sq += float(self._open) ** 2
             self._open = 0
             return
-        edges = np.flatnonzero(np.diff(np.concatenate(([0], lost.astype(np.int8), [0]))))
-        runs = (edges[1::2] - edges[::2]).astype(float)
+        runs = lost_runs(lost).astype(float)
         if lost[0]:
             runs[0] += self._open
         else:

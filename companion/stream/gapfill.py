@@ -33,6 +33,8 @@ from collections import deque
 
 import numpy as np
 
+from companion.nav.strapdown import lost_runs
+
 AR_ORDER = 12  # p: up to 5 sinusoids (engine fundamental and harmonics) plus the constant
 FILL_MAX_S = 0.25  # longer runs of lost samples are not filled
 # Samples held at most before a cluster of gaps is filled: up to the end of its last run of
@@ -448,9 +450,8 @@ class GapFiller:
 def _need_after(real: np.ndarray, order: int) -> int:
     """Real samples needed after the lost runs of a cluster (``real``: which arrived): as many as
     its longest run lost, at least ``order``, at most LEVEL_MAX."""
-    lost = np.concatenate([[False], ~real, [False]])
-    edges = np.flatnonzero(lost[1:] != lost[:-1])  # starts and ends of the lost runs, in turn
-    longest = int((edges[1::2] - edges[::2]).max()) if edges.size else 0
+    runs = lost_runs(~real)
+    longest = int(runs.max()) if runs.size else 0
     return max(order, min(longest, LEVEL_MAX))
 
 
