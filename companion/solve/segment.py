@@ -358,11 +358,8 @@ class SegmentStats:
         factor = w2 / (w1 * w1)
         nblk = len(self._complete)
         if nblk >= self.min_blocks:
-            means = np.asarray(self._complete)
-            d = means - means.mean(axis=0)
-            scatter = (d[:, :, None] * d[:, None, :]).sum(axis=0) / (nblk - 1)
-            u1, u2 = self._block_weights()
-            cov = scatter * (u1 * u1 / u2) * factor * student_inflation(nblk - 1)
+            scatter, _, _ = self.block_scatter()  # in per-sample long-run units
+            cov = scatter / (nblk - 1) * factor * student_inflation(nblk - 1)
             g, h = self._group, self.block_len
             model, blocks = "batch means", nblk
             block_s = g * h * self.sample_period_s
